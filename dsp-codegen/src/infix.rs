@@ -1,0 +1,368 @@
+//! Infix text: `10*s3 + s4`, `-2*s2 - (8*s2 + 2*s3)/s1`, `sin(s2 + s4)`.
+//!
+//! Grammar (usual precedence, left-associative, unary minus binding tighter than `*`):
+//!
+//! ```text
+//! sum     = product (("+" | "-") product)*
+//! product = unary (("*" | "/") unary)*
+//! unary   = "-" unary | atom
+//! atom    = number | "s" digits | name "(" sum ")" | "(" sum ")"
+//! ```
+//!
+//! A minus directly before a number is part of the number (`-2*s2` multiplies by the constant
+//! -2); elsewhere it is the `neg` op. [`print`] writes exactly the tree it is given (it adds the
+//! parentheses that floating-point non-associativity needs, `s1 + (s2 + s3)`), so printing and
+//! parsing round-trip.
+
+use dsp_runtime::{Notation, Op};
+
+use crate::expr::{Expr, Term, number_text};
+
+/// A syntax error at a character position (0-based, counted in chars).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct InfixError {
+    pub position: usize,
+    pub message: String,
+}
+
+impl std::fmt::Display for InfixError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "at character {}: {}", self.position, self.message)
+    }
+}
+
+impl std::error::Error for InfixError {}
+
+/// A parsed tree, before flattening into prefix terms.
+enum Node {
+    Leaf(Term),
+    Apply(Op, Vec<Node>),
+}
+
+/// Parses infix text into an expression over `n_inputs` inputs.
+pub fn parse(text: &str, n_inputs: usize) -> Result<Expr, InfixError> {
+    let chars: Vec<char> = text.chars().collect();
+    let mut parser = Parser {
+        chars: &chars,
+        at: 0,
+        n_inputs,
+    };
+    parser.skip_space();
+    if parser.at == chars.len() {
+        return Err(parser.error("empty expression"));
+    }
+    let node = parser.sum()?;
+    parser.skip_space();
+    if parser.at < chars.len() {
+        return Err(parser.error(&format!("unexpected {:?}", chars[parser.at])));
+    }
+    let mut terms = Vec::new();
+    flatten(node, &mut terms);
+    Expr::new(terms, n_inputs).map_err(|e| InfixError {
+        position: 0,
+        message: e.to_string(),
+    })
+}
+
+fn flatten(node: Node, out: &mut Vec<Term>) {
+    match node {
+        Node::Leaf(term) => out.push(term),
+        Node::Apply(op, args) => {
+            out.push(Term::Op(op));
+            for arg in args {
+                flatten(arg, out);
+            }
+        }
+    }
+}
+
+struct Parser<'c> {
+    chars: &'c [char],
+    at: usize,
+    n_inputs: usize,
+}
+
+impl Parser<'_> {
+    fn error(&self, message: &str) -> InfixError {
+        InfixError {
+            position: self.at,
+            message: message.to_string(),
+        }
+    }
+
+    fn peek(&self) -> Option<char> {
+        self.chars.get(self.at).copied()
+    }
+
+    fn skip_space(&mut self) {
+        while self.peek().is_some_and(char::is_whitespace) {
+            self.at += 1;
+        }
+    }
+
+    fn binary_level(
+        &mut self,
+        precedence: u8,
+        next: fn(&mut Self) -> Result<Node, InfixError>,
+    ) -> Result<Node, InfixError> {
+        let mut left = next(self)?;
+        loop {
+            self.skip_space();
+            let Some(c) = self.peek() else {
+                return Ok(left);
+            };
+            let Some(op) = Op::ALL.iter().copied().find(|op| {
+                op.notation()
+                    == Notation::Infix {
+                        symbol: c,
+                        precedence,
+                    }
+            }) else {
+                return Ok(left);
+            };
+            self.at += 1;
+            let right = next(self)?;
+            left = Node::Apply(op, vec![left, right]);
+        }
+    }
+
+    fn sum(&mut self) -> Result<Node, InfixError> {
+        self.binary_level(1, Self::product)
+    }
+
+    fn product(&mut self) -> Result<Node, InfixError> {
+        self.binary_level(2, Self::unary)
+    }
+
+    fn unary(&mut self) -> Result<Node, InfixError> {
+        self.skip_space();
+        if self.peek() == Some('-') {
+            self.at += 1;
+            self.skip_space();
+            if self.peek().is_some_and(|c| c.is_ascii_digit() || c == '.') {
+                let Node::Leaf(Term::Const(value)) = self.number()? else {
+                    return Err(self.error("expected a number"));
+                };
+                return Ok(Node::Leaf(Term::Const(-value)));
+            }
+            let operand = self.unary()?;
+            return Ok(Node::Apply(Op::Neg, vec![operand]));
+        }
+        self.atom()
+    }
+
+    fn atom(&mut self) -> Result<Node, InfixError> {
+        self.skip_space();
+        match self.peek() {
+            None => Err(self.error("expression ends where an operand was expected")),
+            Some('(') => {
+                self.at += 1;
+                let inner = self.sum()?;
+                self.expect(')')?;
+                Ok(inner)
+            }
+            Some(c) if c.is_ascii_digit() || c == '.' => self.number(),
+            Some(c) if c.is_ascii_alphabetic() || c == '_' => self.name(),
+            Some(c) => Err(self.error(&format!("unexpected {c:?}"))),
+        }
+    }
+
+    fn expect(&mut self, wanted: char) -> Result<(), InfixError> {
+        self.skip_space();
+        if self.peek() == Some(wanted) {
+            self.at += 1;
+            Ok(())
+        } else {
+            match self.peek() {
+                Some(c) => Err(self.error(&format!("expected {wanted:?}, found {c:?}"))),
+                None => Err(self.error(&format!("expected {wanted:?} before the end"))),
+            }
+        }
+    }
+
+    fn number(&mut self) -> Result<Node, InfixError> {
+        let start = self.at;
+        let digits = |p: &mut Self| {
+            while p.peek().is_some_and(|c| c.is_ascii_digit()) {
+                p.at += 1;
+            }
+        };
+        digits(self);
+        if self.peek() == Some('.') {
+            self.at += 1;
+            digits(self);
+        }
+        if matches!(self.peek(), Some('e' | 'E')) {
+            let mark = self.at;
+            self.at += 1;
+            if matches!(self.peek(), Some('+' | '-')) {
+                self.at += 1;
+            }
+            if self.peek().is_some_and(|c| c.is_ascii_digit()) {
+                digits(self);
+            } else {
+                self.at = mark; // `2e` is not an exponent; let the caller report what follows
+            }
+        }
+        let text: String = self.chars[start..self.at].iter().collect();
+        match text.parse::<f64>() {
+            Ok(value) if value.is_finite() => Ok(Node::Leaf(Term::Const(value))),
+            Ok(_) => Err(InfixError {
+                position: start,
+                message: format!("{text} is not a finite number"),
+            }),
+            Err(_) => Err(InfixError {
+                position: start,
+                message: format!("{text:?} is not a number"),
+            }),
+        }
+    }
+
+    fn name(&mut self) -> Result<Node, InfixError> {
+        let start = self.at;
+        while self
+            .peek()
+            .is_some_and(|c| c.is_ascii_alphanumeric() || c == '_')
+        {
+            self.at += 1;
+        }
+        let name: String = self.chars[start..self.at].iter().collect();
+        if let Some(index) = name
+            .strip_prefix('s')
+            .filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
+        {
+            let k: usize = index.parse().unwrap_or(0);
+            if k == 0 || index.starts_with('0') {
+                return Err(InfixError {
+                    position: start,
+                    message: format!("{name}: inputs are s1, s2, ..."),
+                });
+            }
+            if k > self.n_inputs {
+                return Err(InfixError {
+                    position: start,
+                    message: format!("{name}: the observation has {} values", self.n_inputs),
+                });
+            }
+            return Ok(Node::Leaf(Term::Input((k - 1) as u8)));
+        }
+        // Every op can be called by name (`add(s1, s2)`, `neg(s1)`), not only the functions.
+        let op = Op::from_name(&name).ok_or_else(|| InfixError {
+            position: start,
+            message: format!("unknown function {name:?}"),
+        })?;
+        self.skip_space();
+        if self.peek() != Some('(') {
+            return Err(self.error(&format!("expected '(' after {name}")));
+        }
+        self.at += 1;
+        let mut args = vec![self.sum()?];
+        for _ in 1..op.arity() {
+            self.expect(',')?;
+            args.push(self.sum()?);
+        }
+        self.expect(')')?;
+        Ok(Node::Apply(op, args))
+    }
+}
+
+/// Writes `expr` as infix text that [`parse`] reads back as the same expression.
+pub fn print(expr: &Expr) -> String {
+    let mut out = String::new();
+    let mut at = 0;
+    print_node(expr.terms(), &mut at, &mut out);
+    out
+}
+
+/// How a printed subexpression binds, for deciding on parentheses.
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Binding {
+    Sum = 1,
+    Product = 2,
+    /// `-x` and negative literals.
+    Unary = 3,
+    /// inputs, non-negative literals, calls, parenthesized text.
+    Atom = 4,
+}
+
+/// Prints the subexpression starting at `terms[*at]`, advances `*at` past it, and returns how
+/// the printed text binds.
+fn print_node(terms: &[Term], at: &mut usize, out: &mut String) -> Binding {
+    let term = terms[*at];
+    *at += 1;
+    match term {
+        Term::Input(i) => {
+            out.push_str(&format!("s{}", u16::from(i) + 1));
+            Binding::Atom
+        }
+        Term::Const(c) => {
+            out.push_str(&number_text(c));
+            if c.is_sign_negative() {
+                Binding::Unary
+            } else {
+                Binding::Atom
+            }
+        }
+        Term::Op(op) => match op.notation() {
+            Notation::Call => {
+                out.push_str(op.name());
+                out.push('(');
+                for k in 0..op.arity() {
+                    if k > 0 {
+                        out.push_str(", ");
+                    }
+                    print_node(terms, at, out);
+                }
+                out.push(')');
+                Binding::Atom
+            }
+            Notation::Prefix { symbol } => {
+                out.push(symbol);
+                // `-x`, `--x`, `-f(x)` and `--2` read back as written; a sum or a product would
+                // bind looser, and a positive literal would be absorbed into a negative one.
+                let mut inner = String::new();
+                let binding = print_node(terms, at, &mut inner);
+                if binding >= Binding::Unary && !inner.starts_with(|c: char| c.is_ascii_digit()) {
+                    out.push_str(&inner);
+                } else {
+                    out.push('(');
+                    out.push_str(&inner);
+                    out.push(')');
+                }
+                Binding::Unary
+            }
+            Notation::Infix { symbol, precedence } => {
+                let level = if precedence == 1 {
+                    Binding::Sum
+                } else {
+                    Binding::Product
+                };
+                let mut left = String::new();
+                let left_binding = print_node(terms, at, &mut left);
+                let mut right = String::new();
+                let right_binding = print_node(terms, at, &mut right);
+                push_operand(out, &left, left_binding < level);
+                if level == Binding::Sum {
+                    out.push(' ');
+                    out.push(symbol);
+                    out.push(' ');
+                } else {
+                    out.push(symbol);
+                }
+                // Left-associative: an equal-precedence right operand keeps its parentheses.
+                push_operand(out, &right, right_binding <= level);
+                level
+            }
+        },
+    }
+}
+
+fn push_operand(out: &mut String, text: &str, parenthesize: bool) {
+    if parenthesize {
+        out.push('(');
+        out.push_str(text);
+        out.push(')');
+    } else {
+        out.push_str(text);
+    }
+}

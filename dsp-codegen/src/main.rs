@@ -1,0 +1,205 @@
+//! `dsp-codegen`: policy.json into C, Rust or bytecode, or a report of what it costs.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Parser, ValueEnum};
+
+use dsp_codegen::{COptions, FloatType, Name, PolicyFile, RustOptions, emit_c, emit_rust, report};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "dsp-codegen",
+    version,
+    about = "Compile a dsp policy.json into C, Rust or bytecode"
+)]
+struct Cli {
+    /// What to generate.
+    #[arg(
+        long,
+        value_enum,
+        required_unless_present = "report",
+        conflicts_with = "report"
+    )]
+    emit: Option<Emit>,
+    /// Print ops per action, stack depth, RAM, bytecode size and checksum instead.
+    #[arg(long)]
+    report: bool,
+    /// The floating-point type of the generated code or bytecode.
+    #[arg(long = "float", value_enum, default_value_t = Float::F32)]
+    float: Float,
+    /// Prefix of generated identifiers (`<name>_act`) and default output file name.
+    #[arg(long, default_value = "policy")]
+    name: String,
+    /// C only: one header holding everything.
+    #[arg(long)]
+    single_header: bool,
+    /// Output path (C: the header's path or the base name of the .h/.c pair; `-`: stdout).
+    #[arg(short = 'o', long = "output")]
+    output: Option<PathBuf>,
+    /// The policy file.
+    policy: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Emit {
+    C,
+    Rust,
+    Bytecode,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Float {
+    F32,
+    F64,
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let text = e.to_string();
+            let first = text.lines().next().unwrap_or("invalid arguments");
+            eprintln!(
+                "dsp-codegen: {} (see --help)",
+                first.trim_start_matches("error: ")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match run(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("dsp-codegen: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: &Cli) -> Result<(), String> {
+    let name = Name::new(&cli.name).map_err(|e| format!("--name: {e}"))?;
+    let float = match cli.float {
+        Float::F32 => FloatType::F32,
+        Float::F64 => FloatType::F64,
+    };
+    let shown = cli.policy.display();
+    let text = std::fs::read_to_string(&cli.policy).map_err(|e| format!("{shown}: {e}"))?;
+    let policy = PolicyFile::from_json(&text).map_err(|e| format!("{shown}: {e}"))?;
+    if cli.single_header && !matches!(cli.emit, Some(Emit::C)) {
+        return Err("--single-header applies to --emit c only".into());
+    }
+    if cli.report {
+        let r = report(&policy, float).map_err(|e| format!("{shown}: {e}"))?;
+        println!("{r}");
+        return Ok(());
+    }
+    match cli.emit {
+        Some(Emit::C) => {
+            let files = emit_c(
+                &policy,
+                &COptions {
+                    name,
+                    float,
+                    single_header: cli.single_header,
+                },
+            )
+            .map_err(|e| format!("{shown}: {e}"))?;
+            let (header_path, source_path) = c_paths(
+                cli.output.as_deref(),
+                &files.header_name,
+                &files.source_name,
+            )?;
+            write_output(&header_path, files.header.as_bytes())?;
+            if let Some(source) = &files.source {
+                write_output(&source_path, source.as_bytes())?;
+                eprintln!(
+                    "wrote {} and {}",
+                    header_path.display(),
+                    source_path.display()
+                );
+            } else {
+                eprintln!("wrote {}", header_path.display());
+            }
+        }
+        Some(Emit::Rust) => {
+            let code = emit_rust(
+                &policy,
+                &RustOptions {
+                    name: name.clone(),
+                    float,
+                    ..RustOptions::default()
+                },
+            )
+            .map_err(|e| format!("{shown}: {e}"))?;
+            let path = cli
+                .output
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("{}.rs", name.as_str())));
+            write_output(&path, code.as_bytes())?;
+        }
+        Some(Emit::Bytecode) => {
+            dsp_codegen::check_representable(&policy, float)
+                .map_err(|e| format!("{shown}: {e}"))?;
+            let bytes = match float {
+                FloatType::F32 => policy.to_bytecode::<f32>(),
+                FloatType::F64 => policy.to_bytecode::<f64>(),
+            }
+            .map_err(|e| format!("{shown}: {e}"))?;
+            let path = cli
+                .output
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("{}.dspb", name.as_str())));
+            write_output(&path, &bytes)?;
+        }
+        None => return Err("nothing to do: give --emit or --report".into()),
+    }
+    Ok(())
+}
+
+/// The header and source paths for C output.
+fn c_paths(
+    output: Option<&Path>,
+    header: &str,
+    source: &str,
+) -> Result<(PathBuf, PathBuf), String> {
+    match output {
+        None => Ok((PathBuf::from(header), PathBuf::from(source))),
+        Some(p) if p == Path::new("-") => {
+            Err("-o -: C output is a .h and a .c file; give a path, or --single-header".into())
+        }
+        Some(p) => {
+            let base = match p.extension().and_then(|e| e.to_str()) {
+                Some("h" | "c") => p.with_extension(""),
+                _ => p.to_path_buf(),
+            };
+            Ok((base.with_extension("h"), base.with_extension("c")))
+        }
+    }
+}
+
+/// Writes `bytes` to `path` atomically (a temporary file in the same directory, then a rename),
+/// or to stdout for `-`.
+fn write_output(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    if path == Path::new("-") {
+        let mut out = std::io::stdout().lock();
+        return out
+            .write_all(bytes)
+            .and_then(|()| out.flush())
+            .map_err(|e| format!("stdout: {e}"));
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let fail = |e: std::io::Error| format!("{}: {e}", path.display());
+    let mut file = tempfile::NamedTempFile::new_in(dir).map_err(fail)?;
+    file.write_all(bytes).map_err(fail)?;
+    file.as_file().sync_all().map_err(fail)?;
+    file.persist(path).map_err(|e| fail(e.error))?;
+    Ok(())
+}

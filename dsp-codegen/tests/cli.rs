@@ -1,0 +1,193 @@
+//! The command line: outputs land where asked, atomically; every error is one line and a
+//! non-zero exit.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn codegen(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dsp-codegen"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn policy_dir() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("p.json"),
+        r#"{"env": "CartPoleContinuous-v0", "actions": [{"infix": "10*s3 + s4"}]}"#,
+    )
+    .unwrap();
+    dir
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn emits_each_kind() {
+    let dir = policy_dir();
+    let d = dir.path();
+    assert!(codegen(&["--emit", "c", "p.json"], d).status.success());
+    // The output directory must exist: nothing is created behind the user's back.
+    assert!(
+        !codegen(
+            &[
+                "--emit",
+                "c",
+                "--name",
+                "cart",
+                "-o",
+                "out/cart.c",
+                "p.json"
+            ],
+            d
+        )
+        .status
+        .success()
+    );
+    std::fs::create_dir(d.join("out")).unwrap();
+    assert!(
+        codegen(
+            &[
+                "--emit",
+                "c",
+                "--name",
+                "cart",
+                "-o",
+                "out/cart.c",
+                "p.json"
+            ],
+            d
+        )
+        .status
+        .success()
+    );
+    assert!(
+        codegen(
+            &[
+                "--emit",
+                "c",
+                "--single-header",
+                "--float",
+                "f64",
+                "-o",
+                "one.h",
+                "p.json"
+            ],
+            d
+        )
+        .status
+        .success()
+    );
+    assert!(codegen(&["--emit", "rust", "p.json"], d).status.success());
+    assert!(
+        codegen(&["--emit", "bytecode", "p.json"], d)
+            .status
+            .success()
+    );
+    assert_eq!(
+        files_in(d),
+        [
+            "one.h",
+            "out",
+            "p.json",
+            "policy.c",
+            "policy.dspb",
+            "policy.h",
+            "policy.rs"
+        ]
+    );
+    assert_eq!(files_in(&d.join("out")), ["cart.c", "cart.h"]);
+    assert!(
+        std::fs::read_to_string(d.join("out/cart.h"))
+            .unwrap()
+            .contains("void cart_act(const float obs[4], float act[1]);")
+    );
+    assert!(
+        std::fs::read_to_string(d.join("one.h"))
+            .unwrap()
+            .contains("static inline void policy_act(const double obs[4], double act[1])")
+    );
+    assert_eq!(std::fs::read(d.join("policy.dspb")).unwrap().len(), 43);
+
+    let stdout = codegen(&["--emit", "rust", "-o", "-", "p.json"], d);
+    assert!(
+        String::from_utf8_lossy(&stdout.stdout)
+            .contains("pub fn policy_act(obs: &[f32; 4]) -> [f32; 1]")
+    );
+}
+
+#[test]
+fn report() {
+    let dir = policy_dir();
+    let out = codegen(&["--report", "p.json"], dir.path());
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("a1 = 10*s3 + s4"), "{text}");
+    assert!(text.contains("bytecode size         43 bytes"), "{text}");
+    assert!(
+        text.contains("checksum              0x17289e3d (CRC-32)"),
+        "{text}"
+    );
+}
+
+#[test]
+fn errors_are_one_line_and_fail() {
+    let dir = policy_dir();
+    let d = dir.path();
+    std::fs::write(
+        d.join("bad.json"),
+        "{\"env\": \"Pendulum-v0\", \"actions\": [{\"infix\": \"s1 +\"}]}",
+    )
+    .unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["--emit", "c", "--frobnicate", "p.json"],
+            "dsp-codegen: unexpected argument '--frobnicate' found (see --help)\n",
+        ),
+        (
+            &["--emit", "java", "p.json"],
+            "dsp-codegen: invalid value 'java' for '--emit <EMIT>' (see --help)\n",
+        ),
+        (
+            &["--emit", "c", "missing.json"],
+            "dsp-codegen: missing.json: No such file or directory (os error 2)\n",
+        ),
+        (
+            &["--emit", "c", "bad.json"],
+            "dsp-codegen: bad.json: actions[0].infix: at character 4: expression ends where an operand was expected\n",
+        ),
+        (
+            &["--emit", "c", "--name", "9lives", "p.json"],
+            "dsp-codegen: --name: \"9lives\" is not a valid name: use letters, digits and '_', not starting with a digit\n",
+        ),
+        (&["--emit", "c", "-o", "no/such/dir/x", "p.json"], ""),
+        (
+            &["p.json"],
+            "dsp-codegen: the following required arguments were not provided: (see --help)\n",
+        ),
+    ];
+    for (args, message) in cases {
+        let out = codegen(args, d);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = stderr(&out);
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        if !message.is_empty() {
+            assert_eq!(err, *message, "{args:?}");
+        }
+    }
+    // Nothing half-written is left behind.
+    assert_eq!(files_in(d), ["bad.json", "p.json"]);
+}
