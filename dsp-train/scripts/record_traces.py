@@ -1,0 +1,515 @@
+#!/usr/bin/env python3
+"""Record reference trajectories from the real Python benchmark environments.
+
+The JSON files written here are the test data for the Rust parity tests of the
+native environments in ``dsp-train``.  Every number in them comes from the real
+reference implementation (gym 0.15.4 as pinned by the paper's code, or
+Gymnasium 1.x); nothing is simulated by this script itself.
+
+Output: ``dsp-train/tests/traces/<stack>/<EnvId>.json`` (format ``dsp-trace/1``,
+described at the end of this docstring).
+
+Reference stacks (virtualenvs live OUTSIDE the repository)
+----------------------------------------------------------
+gym-0.15.4 (the paper's stack; old 4-tuple API, numpy 1.x)::
+
+    python3 -m venv /work/venvs/oldgym
+    /work/venvs/oldgym/bin/pip install "setuptools<58" "wheel<0.40" "numpy<2"
+    /work/venvs/oldgym/bin/pip install --no-build-isolation gym==0.15.4 box2d==2.3.10 pybullet==3.2.7
+    /work/venvs/oldgym/bin/pip install "numpy<2"
+
+  (pybullet is part of the documented stack but is not used by this script.)
+
+gymnasium-1 (current stack; numpy 2.x)::
+
+    python3 -m venv /work/venvs/gymnasium
+    /work/venvs/gymnasium/bin/pip install gymnasium numpy "gymnasium[box2d]" pybullet
+
+DSO's continuous cart-pole (gym-0.15.4 stack only)
+--------------------------------------------------
+``CartPoleContinuous-v0`` is not part of gym.  It is the class
+``CustomCartPoleContinuousEnv`` from the file
+``dso/dso/task/control/envs/continuous_cartpole.py`` of the public repository
+github.com/dso-org/deep-symbolic-optimization (BSD-3-Clause; checked against
+commit d652666ea2ea2679ce3d68e554bf2092147ddec1, file blob 70ae899c8267...).
+Download that single file to a place outside this repository, e.g.
+``/work/venvs/dso_cartpole/continuous_cartpole.py``, and pass its path with
+``--dso-cartpole``.  The script registers it the way DSO does
+(``max_episode_steps=1000``, ``reward_threshold=995``).  Do not copy the file
+into this repository.
+
+Regenerating every trace file
+-----------------------------
+From the repository root::
+
+    /work/venvs/oldgym/bin/python dsp-train/scripts/record_traces.py \\
+        --stack gym-0.15.4 --dso-cartpole /work/venvs/dso_cartpole/continuous_cartpole.py
+    /work/venvs/gymnasium/bin/python dsp-train/scripts/record_traces.py --stack gymnasium-1
+
+Options: ``--out DIR`` (default: ``<script dir>/../tests/traces``),
+``--anchors DIR`` (default: ``/work/shared/anchors``, the ``dsp-anchor-mlp/1``
+policy files), ``--only ENVID`` (repeatable; record a subset).
+The output is deterministic: the same command in the same venv gives the same
+bytes.  A summary (episodes, steps, returns) and the seeding self-checks are
+printed to stdout; the script exits non-zero if a self-check fails.
+
+What is recorded
+----------------
+* Every env is built with ``gym.make`` (so the TimeLimit applies).  A fresh env
+  is made for every episode, so each episode depends only on (seed, driver).
+  This matters: gym 0.15.4's LunarLander-v2 and BipedalWalker-v2 keep their
+  Box2D world across resets, and with one reused env some later episodes come
+  out differently (LunarLander anchor, seeds 0..99: 8 of 100 returns differ,
+  mean 268.38 reused vs 268.41 fresh).  A native env that builds a new world
+  at every reset should match these traces.
+* Seeding: gym-0.15.4 ``env.seed(k); env.reset()``; gymnasium-1
+  ``env.reset(seed=k)``.
+* Actions are float64 numpy arrays of the action-space shape, passed to
+  ``env.step`` unchanged and recorded exactly.  (Envs clip internally as the
+  reference does; LunarLander-v2 then casts to float32 internally.  In the
+  Gymnasium stack the action dtype matters for some envs under numpy 2 / NEP 50,
+  e.g. MountainCarContinuous does float64 arithmetic on its float32 state when
+  given float64 actions, so the traces say ``"action_dtype": "float64"``.)
+* Drivers:
+  - ``anchor``: the pre-trained MLP (``/work/shared/anchors/<paper env>.json``,
+    schema ``dsp-anchor-mlp/1``) in float64: h <- act(W h + b) for each layer
+    (relu hidden layers, linear last layer), a = low + (tanh(y) + 1) / 2 *
+    (high - low), then clipped to [low, high].  The dot products are summed
+    sequentially, left to right (j = 0, 1, ...), then the bias is added; tanh is
+    the C library's (``math.tanh``).  A port that does the same reproduces the
+    actions bit for bit; the actions are recorded anyway.
+  - ``random``: ``numpy.random.RandomState(12345 + seed).uniform(low, high)``
+    each step over the action box (never the env's RNG).
+  - ``zero``: all-zero actions.
+* Observations are written as returned by the env; float32 values are written
+  as their exact float64 value.  ``obs_dtype`` gives the env's dtype.
+* Floats are written with ``repr(float(x))`` (round-trips exactly); JSON is
+  compact, keys in a fixed order.
+
+File format ``dsp-trace/1``::
+
+    {"format": "dsp-trace/1", "env": <EnvId>, "stack": <stack>,
+     "make": {"id": <id given to gym.make>, "kwargs": {...}},
+     "versions": {"python", "numpy", "gym" | "gymnasium", "box2d"},
+     "obs_dtype": "float32" | "float64", "action_dtype": "float64",
+     "anchor": <anchor file name>,
+     "initial_states": [{"seed", "obs", ["state"]}, ...],
+     "episodes": [{"seed", "driver", "actions", "obs", "rewards",
+                   "terminated", "truncated"}, ...],
+     ["returns": [{"driver", "first_seed", "episodes", "returns", "lengths"}]]}
+
+``initial_states[i].state`` is ``env.unwrapped.state`` as float64 right after
+the reset (classic-control envs only; Box2D envs have no such state).
+``episodes[i].obs[0]`` is the reset observation and ``obs[t + 1]`` the one
+returned by step t, so ``len(obs) == len(actions) + 1``.  An episode whose last
+``terminated`` and ``truncated`` are both false was cut short on purpose
+(BipedalWalker: the first 200 steps only).  ``returns`` blocks hold full
+episodes for seeds first_seed .. first_seed + episodes - 1; a return is the
+float64 sum of the step rewards in step order.
+"""
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import platform
+import sys
+
+import numpy as np
+
+FORMAT = "dsp-trace/1"
+INITIAL_STATE_SEEDS = [0, 1, 2, 3, 4, 42, 1000000]
+RANDOM_DRIVER_SEED_OFFSET = 12345
+DEFAULT_ANCHORS = "/work/shared/anchors"
+
+# Episode plans -------------------------------------------------------------
+# Each entry: (driver, seeds, step cap or None for full episodes).
+CLASSIC_PLAN = [("anchor", range(5), None), ("random", range(3), None), ("zero", [0], None)]
+LANDER_PLAN = CLASSIC_PLAN
+WALKER_PLAN = [("anchor", range(3), 200), ("random", [0], 200)]
+
+# Per-stack environment table.  "key" is the file name / EnvId recorded,
+# "make" the id and kwargs given to gym.make, "anchor" the anchor policy file,
+# "state" whether env.unwrapped.state exists, "returns" the drivers for which a
+# 100-episode returns block is recorded.
+ENVS = {
+    "gym-0.15.4": [
+        dict(key="Pendulum-v0", make=("Pendulum-v0", {}), anchor="Pendulum-v0.json",
+             state=True, plan=CLASSIC_PLAN, returns=["anchor"]),
+        dict(key="MountainCarContinuous-v0", make=("MountainCarContinuous-v0", {}),
+             anchor="MountainCarContinuous-v0.json", state=True, plan=CLASSIC_PLAN,
+             returns=["anchor"]),
+        dict(key="CartPoleContinuous-v0", make=("CustomCartPoleContinuous-v0", {}),
+             anchor="CustomCartPoleContinuous-v0.json", state=True, plan=CLASSIC_PLAN,
+             returns=["anchor"]),
+        dict(key="LunarLanderContinuous-v2", make=("LunarLanderContinuous-v2", {}),
+             anchor="LunarLanderContinuous-v2.json", state=False, plan=LANDER_PLAN,
+             returns=["anchor"]),
+        dict(key="BipedalWalker-v2", make=("BipedalWalker-v2", {}),
+             anchor="BipedalWalker-v2.json", state=False, plan=WALKER_PLAN,
+             returns=["anchor", "random"]),
+    ],
+    "gymnasium-1": [
+        dict(key="Pendulum-v1", make=("Pendulum-v1", {}), anchor="Pendulum-v0.json",
+             state=True, plan=CLASSIC_PLAN, returns=["anchor"]),
+        dict(key="MountainCarContinuous-v0", make=("MountainCarContinuous-v0", {}),
+             anchor="MountainCarContinuous-v0.json", state=True, plan=CLASSIC_PLAN,
+             returns=["anchor"]),
+        dict(key="LunarLanderContinuous-v3", make=("LunarLander-v3", {"continuous": True}),
+             anchor="LunarLanderContinuous-v2.json", state=False, plan=LANDER_PLAN,
+             returns=["anchor"]),
+        dict(key="BipedalWalker-v3", make=("BipedalWalker-v3", {}),
+             anchor="BipedalWalker-v2.json", state=False, plan=WALKER_PLAN,
+             returns=["anchor", "random"]),
+    ],
+}
+RETURNS_EPISODES = 100
+
+# Seeding self-checks: reset values for a few seeds, quoted from
+# /work/shared/docs/seeding.md section 4.3.  (env key, seed) -> state prefix.
+SEED_CHECKS = {
+    "gym-0.15.4": {
+        ("Pendulum-v0", 0): [-2.8000383468574164, 0.9307818744846408],
+        ("Pendulum-v0", 1): [1.9313910693392984, 0.029000143971853687],
+        ("Pendulum-v0", 42): [-0.7907804774810083, -0.0313228966887249],
+        ("Pendulum-v0", 1000000): [-1.5339480624364612, 0.21547252995234523],
+        ("MountainCarContinuous-v0", 0): [-0.5891279887498433],
+        ("MountainCarContinuous-v0", 1): [-0.4385219128542218],
+        ("MountainCarContinuous-v0", 42): [-0.5251713243783344],
+    },
+    "gymnasium-1": {
+        ("Pendulum-v1", 0): [0.8605556614246863, -0.4604265724722594],
+        ("Pendulum-v1", 1): [0.07427745862364432, 0.9009273926518706],
+        ("Pendulum-v1", 42): [1.721316619099806, -0.12224312049589536],
+        ("Pendulum-v1", 1000000): [-0.5612285966394461, -0.5829374809963694],
+        ("MountainCarContinuous-v0", 0): [-0.4726076625357092],
+        ("MountainCarContinuous-v0", 1): [-0.49763567505994866],
+        ("MountainCarContinuous-v0", 42): [-0.44520879028880733],
+    },
+}
+
+
+# Stack adapters ------------------------------------------------------------
+
+class OldGymStack:
+    """gym 0.15.4: env.seed(k) + reset(); step returns a 4-tuple."""
+
+    name = "gym-0.15.4"
+
+    def __init__(self, dso_cartpole_path):
+        import gym
+        import Box2D
+
+        if gym.__version__ != "0.15.4":
+            sys.exit("--stack gym-0.15.4 needs gym 0.15.4, found %s" % gym.__version__)
+        self.gym = gym
+        self.versions = {"python": platform.python_version(), "numpy": np.__version__,
+                         "gym": gym.__version__, "box2d": Box2D.__version__}
+        self.dso_cartpole_path = dso_cartpole_path
+        self._cartpole_registered = False
+
+    def _register_cartpole(self):
+        if self._cartpole_registered:
+            return
+        if not self.dso_cartpole_path:
+            sys.exit("CartPoleContinuous-v0 needs --dso-cartpole PATH (see the docstring)")
+        spec = importlib.util.spec_from_file_location("dso_continuous_cartpole",
+                                                      self.dso_cartpole_path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        # Same registration as DSO's dso/task/control/__init__.py.
+        self.gym.envs.registration.register(
+            id="CustomCartPoleContinuous-v0",
+            entry_point=module.CustomCartPoleContinuousEnv,
+            max_episode_steps=1000,
+            reward_threshold=995.0,
+        )
+        self._cartpole_registered = True
+
+    def make(self, env_id, kwargs):
+        if env_id == "CustomCartPoleContinuous-v0":
+            self._register_cartpole()
+        return self.gym.make(env_id, **kwargs)
+
+    @staticmethod
+    def reset(env, seed):
+        env.seed(seed)
+        return env.reset()
+
+    @staticmethod
+    def step(env, action):
+        obs, reward, done, info = env.step(action)
+        truncated = bool(info.get("TimeLimit.truncated", False))
+        terminated = bool(done) and not truncated
+        return obs, reward, terminated, truncated
+
+
+class GymnasiumStack:
+    """Gymnasium 1.x: reset(seed=k); step returns a 5-tuple."""
+
+    name = "gymnasium-1"
+
+    def __init__(self):
+        import gymnasium
+        import Box2D
+
+        if not gymnasium.__version__.startswith("1."):
+            sys.exit("--stack gymnasium-1 needs gymnasium 1.x, found %s" % gymnasium.__version__)
+        self.gym = gymnasium
+        self.versions = {"python": platform.python_version(), "numpy": np.__version__,
+                         "gymnasium": gymnasium.__version__, "box2d": Box2D.__version__}
+
+    def make(self, env_id, kwargs):
+        return self.gym.make(env_id, **kwargs)
+
+    @staticmethod
+    def reset(env, seed):
+        obs, _info = env.reset(seed=seed)
+        return obs
+
+    @staticmethod
+    def step(env, action):
+        obs, reward, terminated, truncated, _info = env.step(action)
+        return obs, reward, bool(terminated), bool(truncated)
+
+
+# Drivers -------------------------------------------------------------------
+
+class AnchorPolicy:
+    """Float64 forward pass of a dsp-anchor-mlp/1 file (see anchors/README.md)."""
+
+    def __init__(self, path):
+        with open(path) as f:
+            spec = json.load(f)
+        if spec.get("format") != "dsp-anchor-mlp/1":
+            raise ValueError("%s: not a dsp-anchor-mlp/1 file" % path)
+        if spec["time_feature"] or spec["obs_normalization"] is not None:
+            raise ValueError("%s: time feature / normalisation not supported here" % path)
+        if spec["output"]["squash"] != "tanh":
+            raise ValueError("%s: unsupported squash" % path)
+        self.obs_dim = spec["obs_dim"]
+        self.layers = []
+        for layer in spec["layers"]:
+            if layer["activation"] not in ("relu", "linear"):
+                raise ValueError("%s: unsupported activation" % path)
+            w = np.array(layer["weight"], dtype=np.float64)
+            b = np.array(layer["bias"], dtype=np.float64)
+            self.layers.append((w, b, layer["activation"]))
+        self.low = [float(x) for x in spec["output"]["low"]]
+        self.high = [float(x) for x in spec["output"]["high"]]
+
+    def __call__(self, obs):
+        h = np.asarray(obs, dtype=np.float64)
+        assert h.shape == (self.obs_dim,)
+        for w, b, activation in self.layers:
+            # Sequential left-to-right sum of the products, then + bias.
+            h = np.add.accumulate(w * h, axis=1)[:, -1] + b
+            if activation == "relu":
+                h = np.maximum(h, 0.0)
+        out = []
+        for y, lo, hi in zip(h.tolist(), self.low, self.high):
+            a = lo + (math.tanh(y) + 1.0) / 2.0 * (hi - lo)
+            out.append(min(max(a, lo), hi))
+        return np.array(out, dtype=np.float64)
+
+
+def make_driver(name, seed, env, anchor):
+    """Return a function obs -> float64 action array for one episode."""
+    space = env.action_space
+    low = np.asarray(space.low, dtype=np.float64)
+    high = np.asarray(space.high, dtype=np.float64)
+    if name == "anchor":
+        if anchor.low != low.tolist() or anchor.high != high.tolist():
+            raise ValueError("anchor bounds differ from the env's action space")
+        return anchor
+    if name == "random":
+        rng = np.random.RandomState(RANDOM_DRIVER_SEED_OFFSET + seed)
+        return lambda obs: rng.uniform(low, high).astype(np.float64)
+    if name == "zero":
+        return lambda obs: np.zeros(space.shape, dtype=np.float64)
+    raise ValueError(name)
+
+
+# Recording -----------------------------------------------------------------
+
+def floats(values):
+    """Flat list of exact Python floats (float32 values become their float64 value)."""
+    out = [float(x) for x in np.asarray(values).reshape(-1).tolist()]
+    for x in out:
+        if not math.isfinite(x):
+            raise ValueError("non-finite value in trace")
+    return out
+
+
+class Recorder:
+    def __init__(self, stack, env_cfg, anchors_dir):
+        self.stack = stack
+        self.cfg = env_cfg
+        self.anchor = AnchorPolicy(os.path.join(anchors_dir, env_cfg["anchor"]))
+        self.obs_dtypes = set()
+
+    def new_env(self):
+        env_id, kwargs = self.cfg["make"]
+        return self.stack.make(env_id, kwargs)
+
+    def _obs(self, obs):
+        self.obs_dtypes.add(np.asarray(obs).dtype.name)
+        return floats(obs)
+
+    def initial_state(self, seed):
+        env = self.new_env()
+        obs = self.stack.reset(env, seed)
+        entry = {"seed": seed, "obs": self._obs(obs)}
+        if self.cfg["state"]:
+            entry["state"] = floats(np.asarray(env.unwrapped.state, dtype=np.float64))
+        env.close()
+        return entry
+
+    def run(self, seed, driver_name, max_steps=None, keep=True):
+        """Run one episode; returns the trace dict (keep=True) or (return, length)."""
+        env = self.new_env()
+        policy = make_driver(driver_name, seed, env, self.anchor)
+        obs = self.stack.reset(env, seed)
+        actions, observations, rewards, terms, truncs = [], [self._obs(obs)], [], [], []
+        total, steps = 0.0, 0
+        while True:
+            action = policy(obs)
+            assert action.dtype == np.float64 and action.shape == env.action_space.shape
+            obs, reward, terminated, truncated = self.stack.step(env, action)
+            steps += 1
+            total += float(reward)
+            if keep:
+                actions.append(floats(action))
+                observations.append(self._obs(obs))
+                rewards.append(floats([reward])[0])
+                terms.append(terminated)
+                truncs.append(truncated)
+            if terminated or truncated or (max_steps is not None and steps >= max_steps):
+                break
+        env.close()
+        if not keep:
+            return total, steps
+        return {"seed": seed, "driver": driver_name, "actions": actions, "obs": observations,
+                "rewards": rewards, "terminated": terms, "truncated": truncs}
+
+    def record(self):
+        cfg = self.cfg
+        initial = [self.initial_state(k) for k in INITIAL_STATE_SEEDS]
+        episodes = []
+        for driver, seeds, cap in cfg["plan"]:
+            for seed in seeds:
+                episodes.append(self.run(seed, driver, max_steps=cap))
+        returns = []
+        for driver in cfg["returns"]:
+            rets, lens = [], []
+            for seed in range(RETURNS_EPISODES):
+                r, n = self.run(seed, driver, keep=False)
+                rets.append(r)
+                lens.append(n)
+            returns.append({"driver": driver, "first_seed": 0, "episodes": RETURNS_EPISODES,
+                            "returns": rets, "lengths": lens})
+        if len(self.obs_dtypes) != 1:
+            raise ValueError("mixed observation dtypes: %s" % sorted(self.obs_dtypes))
+        env_id, kwargs = cfg["make"]
+        doc = {
+            "format": FORMAT,
+            "env": cfg["key"],
+            "stack": self.stack.name,
+            "make": {"id": env_id, "kwargs": kwargs},
+            "versions": self.stack.versions,
+            "obs_dtype": self.obs_dtypes.pop(),
+            "action_dtype": "float64",
+            "anchor": cfg["anchor"],
+            "initial_states": initial,
+            "episodes": episodes,
+        }
+        if returns:
+            doc["returns"] = returns
+        return doc
+
+
+# Checks and summary ----------------------------------------------------------
+
+def seed_checks(stack_name, docs):
+    failures = 0
+    for (key, seed), expected in sorted(SEED_CHECKS[stack_name].items()):
+        if key not in docs:
+            continue
+        entry = next(e for e in docs[key]["initial_states"] if e["seed"] == seed)
+        got = entry["state"][:len(expected)]
+        ok = got == expected
+        failures += not ok
+        print("  seed check %-26s seed %-7d %s %s" % (key, seed, "ok  " if ok else "FAIL", got))
+    return failures
+
+
+def mean_std(xs):
+    m = sum(xs) / len(xs)
+    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / len(xs))
+
+
+def summarize(path, doc):
+    eps = doc["episodes"]
+    print("%s: %d bytes, obs %s, %d episodes, %d steps" % (
+        path, os.path.getsize(path), doc["obs_dtype"], len(eps),
+        sum(len(e["actions"]) for e in eps)))
+    for e in eps:
+        end = ("terminated" if e["terminated"][-1] else
+               "truncated" if e["truncated"][-1] else "cut")
+        print("  %-6s seed %d: %4d steps, return %10.4f, %s, last reward %r" % (
+            e["driver"], e["seed"], len(e["actions"]), sum(e["rewards"]), end, e["rewards"][-1]))
+    for block in doc.get("returns", []):
+        m, s = mean_std(block["returns"])
+        lm, _ = mean_std(block["lengths"])
+        print("  returns %-6s seeds %d..%d: mean %.2f +- %.2f, mean length %.1f" % (
+            block["driver"], block["first_seed"], block["first_seed"] + block["episodes"] - 1,
+            m, s, lm))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--stack", required=True, choices=sorted(ENVS))
+    parser.add_argument("--dso-cartpole", metavar="PATH",
+                        help="path to DSO's continuous_cartpole.py (gym-0.15.4 stack)")
+    parser.add_argument("--anchors", default=DEFAULT_ANCHORS, metavar="DIR")
+    parser.add_argument("--out", metavar="DIR",
+                        default=os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                             os.pardir, "tests", "traces"))
+    parser.add_argument("--only", action="append", metavar="ENVID",
+                        help="record only this env (repeatable)")
+    args = parser.parse_args()
+
+    if args.stack == "gym-0.15.4":
+        stack = OldGymStack(args.dso_cartpole)
+    else:
+        stack = GymnasiumStack()
+
+    env_cfgs = ENVS[args.stack]
+    if args.only:
+        unknown = set(args.only) - {c["key"] for c in env_cfgs}
+        if unknown:
+            sys.exit("unknown env(s) for this stack: %s" % ", ".join(sorted(unknown)))
+        env_cfgs = [c for c in env_cfgs if c["key"] in args.only]
+
+    out_dir = os.path.normpath(os.path.join(args.out, args.stack))
+    os.makedirs(out_dir, exist_ok=True)
+    docs = {}
+    for cfg in env_cfgs:
+        doc = Recorder(stack, cfg, args.anchors).record()
+        path = os.path.join(out_dir, cfg["key"] + ".json")
+        text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
+        with open(path, "w", encoding="ascii", newline="\n") as f:
+            f.write(text)
+            f.write("\n")
+        docs[cfg["key"]] = doc
+        summarize(path, doc)
+        sys.stdout.flush()
+
+    failures = seed_checks(args.stack, docs)
+    if failures:
+        sys.exit("%d seeding self-check(s) failed" % failures)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+//! `CartPoleContinuous-v0`: the paper's continuous cart-pole (DSO's
+//! `CustomCartPoleContinuousEnv`, a continuous-action version of Sutton's pole.c): force `30*a`,
+//! explicit Euler at dt = 0.02, 1000 steps, gym 0.15.4 seeding.
+
+use super::numpy::EnvRng;
+use super::{Env, EnvSpec, ObsPrecision, Reference, Step, TimeLimit, clip};
+
+pub const GRAVITY: f64 = 9.8;
+pub const MASS_CART: f64 = 1.0;
+pub const MASS_POLE: f64 = 0.1;
+/// Half the pole's length.
+pub const LENGTH: f64 = 0.5;
+pub const FORCE_MAG: f64 = 30.0;
+pub const TAU: f64 = 0.02;
+pub const X_THRESHOLD: f64 = 2.4;
+
+pub struct CartPoleContinuous {
+    spec: EnvSpec,
+    state: [f64; 4],
+    rng: EnvRng,
+    time: TimeLimit,
+}
+
+impl CartPoleContinuous {
+    pub fn new() -> CartPoleContinuous {
+        CartPoleContinuous {
+            spec: EnvSpec {
+                id: "CartPoleContinuous-v0",
+                reference: Reference::Gym0154,
+                observation_size: 4,
+                action_bounds: vec![(-1.0, 1.0)],
+                max_episode_steps: 1000,
+                observation_precision: ObsPrecision::F64,
+                reward_scale: (0.0, 1000.0),
+                summary: "pole on a cart, force 30*a; obs [x, x', theta, theta']; +1 per step, 1000 steps",
+            },
+            state: [0.0; 4],
+            rng: EnvRng::gym(0),
+            time: TimeLimit::default(),
+        }
+    }
+
+    /// The pole's angle threshold, as the reference computes it: 12 degrees.
+    pub fn theta_threshold() -> f64 {
+        12.0 * 2.0 * std::f64::consts::PI / 360.0
+    }
+
+    pub fn state(&self) -> [f64; 4] {
+        self.state
+    }
+
+    /// The state derivative used by the Euler step, in the reference's order of operations:
+    /// returns `(x'', theta'')` for force `force` at state `[x, x', theta, theta']`.
+    pub fn accelerations(state: [f64; 4], force: f64) -> (f64, f64) {
+        let [_, _, theta, theta_dot] = state;
+        let total_mass = MASS_POLE + MASS_CART;
+        let polemass_length = MASS_POLE * LENGTH;
+        let (sin, cos) = (theta.sin(), theta.cos());
+        let temp = (force + polemass_length * theta_dot * theta_dot * sin) / total_mass;
+        let theta_acc = (GRAVITY * sin - cos * temp) / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / total_mass));
+        let x_acc = temp - polemass_length * theta_acc * cos / total_mass;
+        (x_acc, theta_acc)
+    }
+}
+
+impl Default for CartPoleContinuous {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Env for CartPoleContinuous {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64, obs: &mut [f64]) {
+        self.rng = EnvRng::gym(seed);
+        for s in &mut self.state {
+            *s = self.rng.uniform(-0.05, 0.05);
+        }
+        self.time.reset();
+        obs.copy_from_slice(&self.state);
+    }
+
+    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Step {
+        // DSO clips the action to the box before the reference's step asserts it is inside.
+        let force = FORCE_MAG * clip(action[0], -1.0, 1.0);
+        let (x_acc, theta_acc) = Self::accelerations(self.state, force);
+        let [x, x_dot, theta, theta_dot] = self.state;
+        self.state = [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc];
+        let [x, _, theta, _] = self.state;
+        let limit = Self::theta_threshold();
+        let terminated = x < -X_THRESHOLD || x > X_THRESHOLD || theta < -limit || theta > limit;
+        obs.copy_from_slice(&self.state);
+        Step { reward: 1.0, terminated, truncated: self.time.tick(self.spec.max_episode_steps) }
+    }
+}

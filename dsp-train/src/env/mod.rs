@@ -1,0 +1,244 @@
+//! Environments: a Gymnasium-shaped interface, the built-in benchmark environments, and a
+//! registry by id.
+//!
+//! Each built-in environment reproduces a reference implementation, the one the paper used
+//! (gym 0.15.4, DSO's cart-pole, pybullet_envs) or Gymnasium 1.x, step for step: same
+//! observation order and precision, same reward, same seeding. Their physics call the platform's
+//! math library (`f64::sin`, ...) as the Python references do; the *policy* is what computes with
+//! `libm` (docs/semantics.md).
+
+mod cartpole;
+mod mountain_car;
+pub mod numpy;
+mod pendulum;
+
+use std::fmt;
+
+pub use cartpole::CartPoleContinuous;
+pub use mountain_car::MountainCarContinuous;
+pub use pendulum::Pendulum;
+
+/// The reference implementation an environment reproduces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Reference {
+    /// gym 0.15.4 with numpy 1.x (the paper's stack): `env.seed(k)` seeding, float64 state.
+    Gym0154,
+    /// Gymnasium 1.x with numpy 2.x: `reset(seed=k)` seeding, float32 observations.
+    Gymnasium1,
+}
+
+impl Reference {
+    /// The qualifier in environment ids: `gym-0.15.4`, `gymnasium-1`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Reference::Gym0154 => "gym-0.15.4",
+            Reference::Gymnasium1 => "gymnasium-1",
+        }
+    }
+}
+
+/// Precision of the reference's observations (ours carry the same values in `f64`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObsPrecision {
+    F32,
+    F64,
+}
+
+/// What a policy and a trainer need to know about an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvSpec {
+    /// The reference id, e.g. `Pendulum-v0`.
+    pub id: &'static str,
+    pub reference: Reference,
+    pub observation_size: usize,
+    /// `(low, high)` of each action dimension; actions are clipped to them.
+    pub action_bounds: Vec<(f64, f64)>,
+    /// Episodes are truncated after this many steps (the reference's TimeLimit).
+    pub max_episode_steps: usize,
+    pub observation_precision: ObsPrecision,
+    /// `(r_min, r_max)`: the reference trainer's scale for rewards (DSO's `REWARD_SCALE`).
+    pub reward_scale: (f64, f64),
+    /// One line for `dsp-train envs`.
+    pub summary: &'static str,
+}
+
+impl EnvSpec {
+    /// The id with its reference qualifier where the short id alone means another reference:
+    /// `gymnasium-1:MountainCarContinuous-v0`.
+    pub fn qualified_id(&self) -> String {
+        if default_reference(self.id) == self.reference {
+            self.id.to_string()
+        } else {
+            format!("{}:{}", self.reference.name(), self.id)
+        }
+    }
+
+    pub fn action_size(&self) -> usize {
+        self.action_bounds.len()
+    }
+}
+
+/// The result of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    pub reward: f64,
+    /// The episode reached a terminal state (the pole fell, the car reached the goal).
+    pub terminated: bool,
+    /// The episode hit the time limit.
+    pub truncated: bool,
+}
+
+impl Step {
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// An environment, shaped like Gymnasium's: `reset(seed)`, then `step(action)` until
+/// `terminated` or `truncated`.
+///
+/// Observations are written into the caller's buffer (`spec().observation_size` values), so
+/// stepping allocates nothing. `reset` with the same seed must start the same episode, whatever
+/// happened before: evaluations depend only on (policy, seed).
+pub trait Env: Send {
+    fn spec(&self) -> &EnvSpec;
+    /// Starts an episode from `seed` and writes its first observation.
+    fn reset(&mut self, seed: u64, obs: &mut [f64]);
+    /// Applies `action` (clipped to the bounds as the reference does) and writes the next
+    /// observation.
+    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Step;
+}
+
+/// Counts steps for the time limit.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct TimeLimit {
+    steps: usize,
+}
+
+impl TimeLimit {
+    pub(crate) fn reset(&mut self) {
+        self.steps = 0;
+    }
+
+    /// Counts a step; true when the limit is reached (Gymnasium's `truncated`).
+    pub(crate) fn tick(&mut self, max_steps: usize) -> bool {
+        self.steps += 1;
+        self.steps >= max_steps
+    }
+
+    pub(crate) fn steps(&self) -> usize {
+        self.steps
+    }
+}
+
+/// Python's `x**2` (and `math.pow(x, 2)`): the C library's `pow`, which is not always the
+/// correctly rounded `x*x` (glibc's is within 0.52 ulp). `black_box` hides the constant exponent,
+/// because LLVM would otherwise rewrite `pow(x, 2.0)` into `x * x`.
+pub(crate) fn py_square(x: f64) -> f64 {
+    x.powf(std::hint::black_box(2.0))
+}
+
+/// `np.clip(x, low, high)` for one value.
+pub(crate) fn clip(x: f64, low: f64, high: f64) -> f64 {
+    x.max(low).min(high)
+}
+
+/// A built-in environment, as the registry lists it.
+#[derive(Clone, Copy)]
+pub struct Registration {
+    pub id: &'static str,
+    pub reference: Reference,
+    /// The cargo feature the environment needs, if any.
+    pub feature: Option<&'static str>,
+    make: Option<fn() -> Box<dyn Env>>,
+}
+
+impl Registration {
+    pub fn qualified_id(&self) -> String {
+        if default_reference(self.id) == self.reference {
+            self.id.to_string()
+        } else {
+            format!("{}:{}", self.reference.name(), self.id)
+        }
+    }
+
+    /// The environment, or `None` if this build lacks its feature.
+    pub fn make(&self) -> Option<Box<dyn Env>> {
+        self.make.map(|m| m())
+    }
+}
+
+macro_rules! feature_gated {
+    ($feature:literal, $make:expr) => {{
+        #[cfg(feature = $feature)]
+        let make: Option<fn() -> Box<dyn Env>> = Some($make);
+        #[cfg(not(feature = $feature))]
+        let make: Option<fn() -> Box<dyn Env>> = None;
+        make
+    }};
+}
+
+/// Every built-in environment.
+pub fn registry() -> Vec<Registration> {
+    let always = |id, reference, make: fn() -> Box<dyn Env>| Registration { id, reference, feature: None, make: Some(make) };
+    let mut list = vec![
+        always("CartPoleContinuous-v0", Reference::Gym0154, || Box::new(CartPoleContinuous::new())),
+        always("MountainCarContinuous-v0", Reference::Gym0154, || Box::new(MountainCarContinuous::new(Reference::Gym0154))),
+        always("MountainCarContinuous-v0", Reference::Gymnasium1, || Box::new(MountainCarContinuous::new(Reference::Gymnasium1))),
+        always("Pendulum-v0", Reference::Gym0154, || Box::new(Pendulum::new(Reference::Gym0154))),
+        always("Pendulum-v1", Reference::Gymnasium1, || Box::new(Pendulum::new(Reference::Gymnasium1))),
+    ];
+    let _ = &mut list;
+    list
+}
+
+/// The reference an id means without a qualifier: the paper's where the id is the paper's.
+fn default_reference(id: &str) -> Reference {
+    match id {
+        "Pendulum-v1" | "LunarLanderContinuous-v3" | "BipedalWalker-v3" => Reference::Gymnasium1,
+        _ => Reference::Gym0154,
+    }
+}
+
+/// Why an environment cannot be made.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum EnvError {
+    Unknown { id: String, known: Vec<String> },
+    NeedsFeature { id: String, feature: &'static str },
+}
+
+impl fmt::Display for EnvError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EnvError::Unknown { id, known } => write!(f, "unknown environment {id:?}; known: {}", known.join(", ")),
+            EnvError::NeedsFeature { id, feature } => write!(
+                f,
+                "{id} needs the {feature:?} feature: build dsp-train with `--features {feature}` (it builds a C++ engine with cmake)"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for EnvError {}
+
+/// Finds an environment by id: `Pendulum-v0`, or qualified, `gymnasium-1:MountainCarContinuous-v0`.
+pub fn lookup(id: &str) -> Result<Registration, EnvError> {
+    let (reference, name) = match id.split_once(':') {
+        Some((q, name)) => match [Reference::Gym0154, Reference::Gymnasium1].into_iter().find(|r| r.name() == q) {
+            Some(r) => (r, name),
+            None => return Err(unknown(id)),
+        },
+        None => (default_reference(id), id),
+    };
+    registry().into_iter().find(|r| r.id == name && r.reference == reference).ok_or_else(|| unknown(id))
+}
+
+/// Makes an environment by id.
+pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    let registration = lookup(id)?;
+    registration.make().ok_or(EnvError::NeedsFeature { id: registration.qualified_id(), feature: registration.feature.unwrap_or("?") })
+}
+
+fn unknown(id: &str) -> EnvError {
+    EnvError::Unknown { id: id.to_string(), known: registry().iter().map(Registration::qualified_id).collect() }
+}

@@ -1,0 +1,115 @@
+//! `Pendulum-v0` (gym 0.15.4, the paper's) and `Pendulum-v1` (Gymnasium): swing a pendulum up
+//! and hold it, torque in [-2, 2], 200 steps. The versions differ in when the angular velocity
+//! is clipped and in observation precision.
+
+use std::f64::consts::PI;
+
+use super::numpy::EnvRng;
+use super::{Env, EnvSpec, ObsPrecision, Reference, Step, TimeLimit, clip, py_square};
+
+pub const MAX_SPEED: f64 = 8.0;
+pub const MAX_TORQUE: f64 = 2.0;
+pub const DT: f64 = 0.05;
+pub const G: f64 = 10.0;
+pub const M: f64 = 1.0;
+pub const L: f64 = 1.0;
+
+pub struct Pendulum {
+    spec: EnvSpec,
+    /// `[theta, theta_dot]`, float64 in both versions.
+    state: [f64; 2],
+    rng: EnvRng,
+    time: TimeLimit,
+}
+
+/// `((x + pi) % (2 pi)) - pi` with numpy's floor-style remainder.
+pub fn angle_normalize(x: f64) -> f64 {
+    let b = 2.0 * PI;
+    let a = x + PI;
+    let mut r = a % b;
+    if r != 0.0 {
+        if (b < 0.0) != (r < 0.0) {
+            r += b;
+        }
+    } else {
+        r = 0.0f64.copysign(b);
+    }
+    r - PI
+}
+
+impl Pendulum {
+    pub fn new(reference: Reference) -> Pendulum {
+        let (id, precision) = match reference {
+            Reference::Gym0154 => ("Pendulum-v0", ObsPrecision::F64),
+            Reference::Gymnasium1 => ("Pendulum-v1", ObsPrecision::F32),
+        };
+        Pendulum {
+            spec: EnvSpec {
+                id,
+                reference,
+                observation_size: 3,
+                action_bounds: vec![(-MAX_TORQUE, MAX_TORQUE)],
+                max_episode_steps: 200,
+                observation_precision: precision,
+                reward_scale: (-1300.0, -147.56),
+                summary: "swing up a pendulum, torque 2*a; obs [cos, sin, theta']; cost of angle, speed, torque; 200 steps",
+            },
+            state: [0.0; 2],
+            rng: EnvRng::gym(0),
+            time: TimeLimit::default(),
+        }
+    }
+
+    pub fn state(&self) -> [f64; 2] {
+        self.state
+    }
+
+    fn observe(&self, obs: &mut [f64]) {
+        let [theta, theta_dot] = self.state;
+        let values = [theta.cos(), theta.sin(), theta_dot];
+        for (o, v) in obs.iter_mut().zip(values) {
+            *o = match self.spec.observation_precision {
+                ObsPrecision::F64 => v,
+                ObsPrecision::F32 => f64::from(v as f32),
+            };
+        }
+    }
+}
+
+impl Env for Pendulum {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64, obs: &mut [f64]) {
+        self.rng = match self.spec.reference {
+            Reference::Gym0154 => EnvRng::gym(seed),
+            Reference::Gymnasium1 => EnvRng::gymnasium(seed),
+        };
+        let theta = self.rng.uniform(-PI, PI);
+        let theta_dot = self.rng.uniform(-1.0, 1.0);
+        self.state = [theta, theta_dot];
+        self.time.reset();
+        self.observe(obs);
+    }
+
+    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Step {
+        let [th, thdot] = self.state;
+        let u = clip(action[0], -MAX_TORQUE, MAX_TORQUE);
+        let norm = angle_normalize(th);
+        let cost = py_square(norm) + 0.1 * py_square(thdot) + 0.001 * py_square(u);
+        self.state = match self.spec.reference {
+            Reference::Gym0154 => {
+                let new_thdot = thdot + (-3.0 * G / (2.0 * L) * (th + PI).sin() + 3.0 / (M * L * L) * u) * DT;
+                let new_th = th + new_thdot * DT;
+                [new_th, clip(new_thdot, -MAX_SPEED, MAX_SPEED)]
+            }
+            Reference::Gymnasium1 => {
+                let new_thdot = clip(thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT, -MAX_SPEED, MAX_SPEED);
+                [th + new_thdot * DT, new_thdot]
+            }
+        };
+        self.observe(obs);
+        Step { reward: -cost, terminated: false, truncated: self.time.tick(self.spec.max_episode_steps) }
+    }
+}

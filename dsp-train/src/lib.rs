@@ -1,0 +1,3 @@
+//! dsp-train: Deep Symbolic Policy search.
+
+pub mod env;
