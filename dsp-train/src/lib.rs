@@ -1,3 +1,4 @@
 //! dsp-train: Deep Symbolic Policy search.
 
+pub mod anchor;
 pub mod env;

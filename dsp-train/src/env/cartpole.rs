@@ -3,7 +3,7 @@
 //! explicit Euler at dt = 0.02, 1000 steps, gym 0.15.4 seeding.
 
 use super::numpy::EnvRng;
-use super::{Env, EnvSpec, ObsPrecision, Reference, Step, TimeLimit, clip};
+use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip};
 
 pub const GRAVITY: f64 = 9.8;
 pub const MASS_CART: f64 = 1.0;
@@ -17,7 +17,7 @@ pub const X_THRESHOLD: f64 = 2.4;
 pub struct CartPoleContinuous {
     spec: EnvSpec,
     state: [f64; 4],
-    rng: EnvRng,
+    initial: SeedCache<[f64; 4]>,
     time: TimeLimit,
 }
 
@@ -35,7 +35,7 @@ impl CartPoleContinuous {
                 summary: "pole on a cart, force 30*a; obs [x, x', theta, theta']; +1 per step, 1000 steps",
             },
             state: [0.0; 4],
-            rng: EnvRng::gym(0),
+            initial: SeedCache::new(),
             time: TimeLimit::default(),
         }
     }
@@ -57,7 +57,8 @@ impl CartPoleContinuous {
         let polemass_length = MASS_POLE * LENGTH;
         let (sin, cos) = (theta.sin(), theta.cos());
         let temp = (force + polemass_length * theta_dot * theta_dot * sin) / total_mass;
-        let theta_acc = (GRAVITY * sin - cos * temp) / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / total_mass));
+        let theta_acc = (GRAVITY * sin - cos * temp)
+            / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / total_mass));
         let x_acc = temp - polemass_length * theta_acc * cos / total_mass;
         (x_acc, theta_acc)
     }
@@ -75,10 +76,11 @@ impl Env for CartPoleContinuous {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        self.rng = EnvRng::gym(seed);
-        for s in &mut self.state {
-            *s = self.rng.uniform(-0.05, 0.05);
-        }
+        // `uniform(-0.05, 0.05, size=(4,))`: four draws in order.
+        self.state = self.initial.get_or(seed, |seed| {
+            let mut rng = EnvRng::gym(seed);
+            [0; 4].map(|_| rng.uniform(-0.05, 0.05))
+        });
         self.time.reset();
         obs.copy_from_slice(&self.state);
     }
@@ -88,11 +90,20 @@ impl Env for CartPoleContinuous {
         let force = FORCE_MAG * clip(action[0], -1.0, 1.0);
         let (x_acc, theta_acc) = Self::accelerations(self.state, force);
         let [x, x_dot, theta, theta_dot] = self.state;
-        self.state = [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc];
+        self.state = [
+            x + TAU * x_dot,
+            x_dot + TAU * x_acc,
+            theta + TAU * theta_dot,
+            theta_dot + TAU * theta_acc,
+        ];
         let [x, _, theta, _] = self.state;
         let limit = Self::theta_threshold();
         let terminated = x < -X_THRESHOLD || x > X_THRESHOLD || theta < -limit || theta > limit;
         obs.copy_from_slice(&self.state);
-        Step { reward: 1.0, terminated, truncated: self.time.tick(self.spec.max_episode_steps) }
+        Step {
+            reward: 1.0,
+            terminated,
+            truncated: self.time.tick(self.spec.max_episode_steps),
+        }
     }
 }

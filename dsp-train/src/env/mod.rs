@@ -131,6 +131,39 @@ impl TimeLimit {
     }
 }
 
+/// What `reset(seed)` computed, remembered per seed.
+///
+/// Seeding the reference generators is the most expensive part of a classic-control episode
+/// (SHA-512 and a 624-word Mersenne Twister initialization for gym's seeding), and a trainer
+/// resets on the same few seeds thousands of times. `reset` is a pure function of the seed, so
+/// replaying a remembered result is exact.
+#[derive(Clone, Debug)]
+pub(crate) struct SeedCache<T> {
+    entries: std::collections::HashMap<u64, T>,
+}
+
+impl<T: Clone> SeedCache<T> {
+    const CAPACITY: usize = 4096;
+
+    pub(crate) fn new() -> Self {
+        SeedCache {
+            entries: std::collections::HashMap::new(),
+        }
+    }
+
+    /// The remembered value for `seed`, or `compute(seed)`, remembered while there is room.
+    pub(crate) fn get_or(&mut self, seed: u64, compute: impl FnOnce(u64) -> T) -> T {
+        if let Some(v) = self.entries.get(&seed) {
+            return v.clone();
+        }
+        let v = compute(seed);
+        if self.entries.len() < Self::CAPACITY {
+            self.entries.insert(seed, v.clone());
+        }
+        v
+    }
+}
+
 /// Python's `x**2` (and `math.pow(x, 2)`): the C library's `pow`, which is not always the
 /// correctly rounded `x*x` (glibc's is within 0.52 ulp). `black_box` hides the constant exponent,
 /// because LLVM would otherwise rewrite `pow(x, 2.0)` into `x * x`.
@@ -180,13 +213,28 @@ macro_rules! feature_gated {
 
 /// Every built-in environment.
 pub fn registry() -> Vec<Registration> {
-    let always = |id, reference, make: fn() -> Box<dyn Env>| Registration { id, reference, feature: None, make: Some(make) };
+    let always = |id, reference, make: fn() -> Box<dyn Env>| Registration {
+        id,
+        reference,
+        feature: None,
+        make: Some(make),
+    };
     let mut list = vec![
-        always("CartPoleContinuous-v0", Reference::Gym0154, || Box::new(CartPoleContinuous::new())),
-        always("MountainCarContinuous-v0", Reference::Gym0154, || Box::new(MountainCarContinuous::new(Reference::Gym0154))),
-        always("MountainCarContinuous-v0", Reference::Gymnasium1, || Box::new(MountainCarContinuous::new(Reference::Gymnasium1))),
-        always("Pendulum-v0", Reference::Gym0154, || Box::new(Pendulum::new(Reference::Gym0154))),
-        always("Pendulum-v1", Reference::Gymnasium1, || Box::new(Pendulum::new(Reference::Gymnasium1))),
+        always("CartPoleContinuous-v0", Reference::Gym0154, || {
+            Box::new(CartPoleContinuous::new())
+        }),
+        always("MountainCarContinuous-v0", Reference::Gym0154, || {
+            Box::new(MountainCarContinuous::new(Reference::Gym0154))
+        }),
+        always("MountainCarContinuous-v0", Reference::Gymnasium1, || {
+            Box::new(MountainCarContinuous::new(Reference::Gymnasium1))
+        }),
+        always("Pendulum-v0", Reference::Gym0154, || {
+            Box::new(Pendulum::new(Reference::Gym0154))
+        }),
+        always("Pendulum-v1", Reference::Gymnasium1, || {
+            Box::new(Pendulum::new(Reference::Gymnasium1))
+        }),
     ];
     let _ = &mut list;
     list
@@ -210,7 +258,9 @@ pub enum EnvError {
 impl fmt::Display for EnvError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            EnvError::Unknown { id, known } => write!(f, "unknown environment {id:?}; known: {}", known.join(", ")),
+            EnvError::Unknown { id, known } => {
+                write!(f, "unknown environment {id:?}; known: {}", known.join(", "))
+            }
             EnvError::NeedsFeature { id, feature } => write!(
                 f,
                 "{id} needs the {feature:?} feature: build dsp-train with `--features {feature}` (it builds a C++ engine with cmake)"
@@ -224,21 +274,33 @@ impl std::error::Error for EnvError {}
 /// Finds an environment by id: `Pendulum-v0`, or qualified, `gymnasium-1:MountainCarContinuous-v0`.
 pub fn lookup(id: &str) -> Result<Registration, EnvError> {
     let (reference, name) = match id.split_once(':') {
-        Some((q, name)) => match [Reference::Gym0154, Reference::Gymnasium1].into_iter().find(|r| r.name() == q) {
+        Some((q, name)) => match [Reference::Gym0154, Reference::Gymnasium1]
+            .into_iter()
+            .find(|r| r.name() == q)
+        {
             Some(r) => (r, name),
             None => return Err(unknown(id)),
         },
         None => (default_reference(id), id),
     };
-    registry().into_iter().find(|r| r.id == name && r.reference == reference).ok_or_else(|| unknown(id))
+    registry()
+        .into_iter()
+        .find(|r| r.id == name && r.reference == reference)
+        .ok_or_else(|| unknown(id))
 }
 
 /// Makes an environment by id.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     let registration = lookup(id)?;
-    registration.make().ok_or(EnvError::NeedsFeature { id: registration.qualified_id(), feature: registration.feature.unwrap_or("?") })
+    registration.make().ok_or(EnvError::NeedsFeature {
+        id: registration.qualified_id(),
+        feature: registration.feature.unwrap_or("?"),
+    })
 }
 
 fn unknown(id: &str) -> EnvError {
-    EnvError::Unknown { id: id.to_string(), known: registry().iter().map(Registration::qualified_id).collect() }
+    EnvError::Unknown {
+        id: id.to_string(),
+        known: registry().iter().map(Registration::qualified_id).collect(),
+    }
 }

@@ -11,7 +11,7 @@
 //!   episode the two differ by about 3e-7.
 
 use super::numpy::EnvRng;
-use super::{Env, EnvSpec, ObsPrecision, Reference, Step, TimeLimit, py_square};
+use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, py_square};
 
 pub const MIN_POSITION: f64 = -1.2;
 pub const MAX_POSITION: f64 = 0.6;
@@ -25,7 +25,7 @@ pub struct MountainCarContinuous {
     state: [f64; 2],
     /// Gymnasium: whether the state still is the float64 one `reset` stored.
     fresh: bool,
-    rng: EnvRng,
+    initial: SeedCache<f64>,
     time: TimeLimit,
 }
 
@@ -48,7 +48,7 @@ impl MountainCarContinuous {
             },
             state: [0.0; 2],
             fresh: true,
-            rng: EnvRng::gym(0),
+            initial: SeedCache::new(),
             time: TimeLimit::default(),
         }
     }
@@ -64,11 +64,15 @@ impl Env for MountainCarContinuous {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        self.rng = match self.spec.reference {
-            Reference::Gym0154 => EnvRng::gym(seed),
-            Reference::Gymnasium1 => EnvRng::gymnasium(seed),
-        };
-        self.state = [self.rng.uniform(-0.6, -0.4), 0.0];
+        let reference = self.spec.reference;
+        let position = self.initial.get_or(seed, |seed| {
+            let mut rng = match reference {
+                Reference::Gym0154 => EnvRng::gym(seed),
+                Reference::Gymnasium1 => EnvRng::gymnasium(seed),
+            };
+            rng.uniform(-0.6, -0.4)
+        });
+        self.state = [position, 0.0];
         self.fresh = true;
         self.time.reset();
         obs[0] = match self.spec.observation_precision {
@@ -113,6 +117,10 @@ impl Env for MountainCarContinuous {
         };
         self.fresh = false;
         obs.copy_from_slice(&self.state);
-        Step { reward, terminated, truncated: self.time.tick(self.spec.max_episode_steps) }
+        Step {
+            reward,
+            terminated,
+            truncated: self.time.tick(self.spec.max_episode_steps),
+        }
     }
 }

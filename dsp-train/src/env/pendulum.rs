@@ -5,7 +5,7 @@
 use std::f64::consts::PI;
 
 use super::numpy::EnvRng;
-use super::{Env, EnvSpec, ObsPrecision, Reference, Step, TimeLimit, clip, py_square};
+use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip, py_square};
 
 pub const MAX_SPEED: f64 = 8.0;
 pub const MAX_TORQUE: f64 = 2.0;
@@ -18,7 +18,7 @@ pub struct Pendulum {
     spec: EnvSpec,
     /// `[theta, theta_dot]`, float64 in both versions.
     state: [f64; 2],
-    rng: EnvRng,
+    initial: SeedCache<[f64; 2]>,
     time: TimeLimit,
 }
 
@@ -55,7 +55,7 @@ impl Pendulum {
                 summary: "swing up a pendulum, torque 2*a; obs [cos, sin, theta']; cost of angle, speed, torque; 200 steps",
             },
             state: [0.0; 2],
-            rng: EnvRng::gym(0),
+            initial: SeedCache::new(),
             time: TimeLimit::default(),
         }
     }
@@ -82,13 +82,16 @@ impl Env for Pendulum {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        self.rng = match self.spec.reference {
-            Reference::Gym0154 => EnvRng::gym(seed),
-            Reference::Gymnasium1 => EnvRng::gymnasium(seed),
-        };
-        let theta = self.rng.uniform(-PI, PI);
-        let theta_dot = self.rng.uniform(-1.0, 1.0);
-        self.state = [theta, theta_dot];
+        let reference = self.spec.reference;
+        // `uniform(low=-high, high=high)` with `high = [pi, 1]`: theta, then theta_dot.
+        self.state = self.initial.get_or(seed, |seed| {
+            let mut rng = match reference {
+                Reference::Gym0154 => EnvRng::gym(seed),
+                Reference::Gymnasium1 => EnvRng::gymnasium(seed),
+            };
+            let theta = rng.uniform(-PI, PI);
+            [theta, rng.uniform(-1.0, 1.0)]
+        });
         self.time.reset();
         self.observe(obs);
     }
@@ -100,16 +103,25 @@ impl Env for Pendulum {
         let cost = py_square(norm) + 0.1 * py_square(thdot) + 0.001 * py_square(u);
         self.state = match self.spec.reference {
             Reference::Gym0154 => {
-                let new_thdot = thdot + (-3.0 * G / (2.0 * L) * (th + PI).sin() + 3.0 / (M * L * L) * u) * DT;
+                let new_thdot =
+                    thdot + (-3.0 * G / (2.0 * L) * (th + PI).sin() + 3.0 / (M * L * L) * u) * DT;
                 let new_th = th + new_thdot * DT;
                 [new_th, clip(new_thdot, -MAX_SPEED, MAX_SPEED)]
             }
             Reference::Gymnasium1 => {
-                let new_thdot = clip(thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT, -MAX_SPEED, MAX_SPEED);
+                let new_thdot = clip(
+                    thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT,
+                    -MAX_SPEED,
+                    MAX_SPEED,
+                );
                 [th + new_thdot * DT, new_thdot]
             }
         };
         self.observe(obs);
-        Step { reward: -cost, terminated: false, truncated: self.time.tick(self.spec.max_episode_steps) }
+        Step {
+            reward: -cost,
+            terminated: false,
+            truncated: self.time.tick(self.spec.max_episode_steps),
+        }
     }
 }
