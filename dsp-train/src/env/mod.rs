@@ -7,6 +7,8 @@
 //! math library (`f64::sin`, ...) as the Python references do; the *policy* is what computes with
 //! `libm` (docs/semantics.md).
 
+#[cfg(feature = "box2d")]
+mod box2d;
 mod cartpole;
 mod mountain_car;
 pub mod numpy;
@@ -14,6 +16,8 @@ mod pendulum;
 
 use std::fmt;
 
+#[cfg(feature = "box2d")]
+pub use box2d::{BipedalWalker, LunarLanderContinuous};
 pub use cartpole::CartPoleContinuous;
 pub use mountain_car::MountainCarContinuous;
 pub use pendulum::Pendulum;
@@ -236,7 +240,40 @@ pub fn registry() -> Vec<Registration> {
             Box::new(Pendulum::new(Reference::Gymnasium1))
         }),
     ];
-    let _ = &mut list;
+    let box2d = |id, reference, make| Registration {
+        id,
+        reference,
+        feature: Some("box2d"),
+        make,
+    };
+    list.extend([
+        box2d(
+            "LunarLanderContinuous-v2",
+            Reference::Gym0154,
+            feature_gated!("box2d", || Box::new(LunarLanderContinuous::new(
+                Reference::Gym0154
+            ))),
+        ),
+        box2d(
+            "LunarLanderContinuous-v3",
+            Reference::Gymnasium1,
+            feature_gated!("box2d", || Box::new(LunarLanderContinuous::new(
+                Reference::Gymnasium1
+            ))),
+        ),
+        box2d(
+            "BipedalWalker-v2",
+            Reference::Gym0154,
+            feature_gated!("box2d", || Box::new(BipedalWalker::new(Reference::Gym0154))),
+        ),
+        box2d(
+            "BipedalWalker-v3",
+            Reference::Gymnasium1,
+            feature_gated!("box2d", || Box::new(BipedalWalker::new(
+                Reference::Gymnasium1
+            ))),
+        ),
+    ]);
     list
 }
 
