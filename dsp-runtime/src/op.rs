@@ -70,9 +70,10 @@ macro_rules! op_table {
             }
 
             /// One interpreter step: a single `match` on the opcode byte, so that dispatch is
-            /// one jump table for ops and terminals alike.
+            /// one jump table for ops and terminals alike. Generic over the executor, so that
+            /// the scalar and the batched interpreter share this one definition of every op.
             #[inline(always)]
-            pub(crate) fn step<T: crate::Precision>(machine: &mut crate::program::Machine<'_, T>, opcode: u8) {
+            pub(crate) fn step<T: crate::Precision, E: crate::program::Executor<T>>(machine: &mut E, opcode: u8) {
                 match opcode {
                     $($opcode => machine.$arity(|$($arg),+| $meaning),)+
                     OPCODE_INPUT => machine.input(),

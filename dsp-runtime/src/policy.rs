@@ -8,7 +8,7 @@ use core::marker::PhantomData;
 
 use crate::error::{DecodeError, DecodeErrorKind, EncodeError, SizeError};
 use crate::op::{OPCODE_CONST, OPCODE_INPUT};
-use crate::program::{Program, decode_token};
+use crate::program::{LaneMachine, Program, decode_token};
 use crate::token::{MAX_PROGRAM_TOKENS, MAX_STACK_DEPTH, check_program};
 use crate::{Float, Precision, Token, crc32};
 
@@ -424,6 +424,66 @@ impl<'a, T: Precision> Policy<'a, T> {
     pub fn act(&self, obs: &[T], actions: &mut [T], scratch: &mut [T]) -> Result<(), SizeError> {
         self.check_sizes(obs.len(), actions.len(), scratch.len())?;
         self.act_unchecked_sizes(obs, actions, scratch);
+        Ok(())
+    }
+
+    /// Computes the actions for `lanes` observations at once, each bit-identical to [`act`]
+    /// on that observation alone, with every op dispatched once per batch.
+    ///
+    /// `obs` holds `lanes * n_inputs` values (one observation after another), `actions` gets
+    /// `lanes * n_outputs`, and `scratch` needs [`Policy::stack_depth`]` * lanes` slots.
+    ///
+    /// [`act`]: Policy::act
+    pub fn act_lanes(
+        &self,
+        lanes: usize,
+        obs: &[T],
+        actions: &mut [T],
+        scratch: &mut [T],
+    ) -> Result<(), SizeError> {
+        let need = |per_lane: usize| per_lane.saturating_mul(lanes);
+        if obs.len() != need(self.n_inputs) {
+            return Err(SizeError::Inputs {
+                expected: need(self.n_inputs),
+                got: obs.len(),
+            });
+        }
+        if actions.len() != need(self.n_outputs) {
+            return Err(SizeError::Outputs {
+                expected: need(self.n_outputs),
+                got: actions.len(),
+            });
+        }
+        if scratch.len() < need(self.stack_depth) {
+            return Err(SizeError::Scratch {
+                needed: need(self.stack_depth),
+                got: scratch.len(),
+            });
+        }
+        let bounds = self.bounds.chunks_exact(2 * T::WIDTH);
+        for (k, (program, pair)) in self.programs().zip(bounds).enumerate() {
+            let (lo, hi) = pair.split_at(T::WIDTH);
+            let low = T::from_le_slice(lo).unwrap_or(T::ZERO);
+            let high = T::from_le_slice(hi).unwrap_or(T::ZERO);
+            let mut machine = LaneMachine {
+                rest: program.code,
+                lanes,
+                sp: 0,
+                stack: &mut *scratch,
+                inputs: obs,
+                n_inputs: self.n_inputs,
+                consts: self.consts,
+            };
+            machine.run();
+            let values = scratch.get(..lanes).unwrap_or(&[]);
+            for (lane_actions, &value) in
+                actions.chunks_exact_mut(self.n_outputs.max(1)).zip(values)
+            {
+                if let Some(slot) = lane_actions.get_mut(k) {
+                    *slot = finish_action(value, low, high);
+                }
+            }
+        }
         Ok(())
     }
 

@@ -83,6 +83,17 @@ fn interpret<T: Precision>(code: &[u8], consts: &[u8], inputs: &[T], scratch: &m
     machine.top
 }
 
+/// What the op table's dispatch (`Op::step`) drives: the scalar [`Machine`] and the batched
+/// [`LaneMachine`] execute the same ops with the same closures.
+pub(crate) trait Executor<T> {
+    fn unary(&mut self, f: impl Fn(T) -> T);
+    /// `f(first, second)`: the first operand in prefix order is the top of the stack.
+    fn binary(&mut self, f: impl Fn(T, T) -> T);
+    fn input(&mut self);
+    fn constant(&mut self);
+    fn skip(&mut self);
+}
+
 /// The interpreter's state. `rest` is the code not yet executed, its first byte the current
 /// opcode. `top` caches the top of the stack in a register; `scratch[..sp]` holds the values
 /// below it (the first push parks a dummy in slot 0, so depth `d` uses `d` slots).
@@ -108,9 +119,21 @@ impl<T: Precision> Machine<'_, T> {
         self.sp = self.sp.wrapping_add(1);
         self.top = value;
     }
+}
 
+/// The pool constant `lo + 256 hi` of a `T` policy.
+#[inline(always)]
+fn pool_constant<T: Precision>(consts: &[u8], lo: u8, hi: u8) -> T {
+    let start = usize::from(u16::from_le_bytes([lo, hi])) * T::WIDTH;
+    consts
+        .get(start..start + T::WIDTH)
+        .and_then(T::from_le_slice)
+        .unwrap_or(T::ZERO)
+}
+
+impl<T: Precision> Executor<T> for Machine<'_, T> {
     #[inline(always)]
-    pub(crate) fn input(&mut self) {
+    fn input(&mut self) {
         let [_, index, tail @ ..] = self.rest else {
             self.rest = &[];
             return;
@@ -125,30 +148,24 @@ impl<T: Precision> Machine<'_, T> {
     }
 
     #[inline(always)]
-    pub(crate) fn constant(&mut self) {
+    fn constant(&mut self) {
         let [_, lo, hi, tail @ ..] = self.rest else {
             self.rest = &[];
             return;
         };
-        let start = usize::from(u16::from_le_bytes([*lo, *hi])) * T::WIDTH;
-        let value = self
-            .consts
-            .get(start..start + T::WIDTH)
-            .and_then(T::from_le_slice)
-            .unwrap_or(T::ZERO);
+        let value = pool_constant(self.consts, *lo, *hi);
         self.rest = tail;
         self.push(value);
     }
 
     #[inline(always)]
-    pub(crate) fn unary(&mut self, f: impl FnOnce(T) -> T) {
+    fn unary(&mut self, f: impl Fn(T) -> T) {
         self.top = f(self.top);
         self.skip();
     }
 
-    /// `f(first, second)`: the first operand in prefix order is the top of the stack.
     #[inline(always)]
-    pub(crate) fn binary(&mut self, f: impl FnOnce(T, T) -> T) {
+    fn binary(&mut self, f: impl Fn(T, T) -> T) {
         self.sp = self.sp.wrapping_sub(1);
         let second = self.scratch.get(self.sp).copied().unwrap_or(T::ZERO);
         self.top = f(self.top, second);
@@ -156,7 +173,104 @@ impl<T: Precision> Machine<'_, T> {
     }
 
     #[inline(always)]
-    pub(crate) fn skip(&mut self) {
+    fn skip(&mut self) {
+        self.rest = self.rest.get(1..).unwrap_or(&[]);
+    }
+}
+
+/// The batched interpreter: one program over many observations ("lanes") at once. Each stack
+/// slot is a column of `lanes` values, so every op dispatches once and then runs a plain loop
+/// over the lanes; each lane computes exactly what the scalar interpreter computes for it.
+pub(crate) struct LaneMachine<'m, T> {
+    pub(crate) rest: &'m [u8],
+    pub(crate) lanes: usize,
+    /// Columns in use.
+    pub(crate) sp: usize,
+    /// `depth` columns of `lanes` values.
+    pub(crate) stack: &'m mut [T],
+    /// `lanes` observations of `n_inputs` values each, lane after lane.
+    pub(crate) inputs: &'m [T],
+    pub(crate) n_inputs: usize,
+    pub(crate) consts: &'m [u8],
+}
+
+impl<T: Precision> LaneMachine<'_, T> {
+    /// The column being pushed, advancing the stack.
+    #[inline(always)]
+    fn push_column(&mut self) -> &mut [T] {
+        let start = self.sp.saturating_mul(self.lanes);
+        self.sp = self.sp.saturating_add(1);
+        let end = start.saturating_add(self.lanes);
+        self.stack.get_mut(start..end).unwrap_or(&mut [])
+    }
+
+    /// Runs the whole program; the result is in the first column.
+    #[inline(always)]
+    pub(crate) fn run(&mut self) {
+        while let [opcode, ..] = self.rest {
+            Op::step(self, *opcode);
+        }
+    }
+}
+
+impl<T: Precision> Executor<T> for LaneMachine<'_, T> {
+    #[inline(always)]
+    fn input(&mut self) {
+        let [_, index, tail @ ..] = self.rest else {
+            self.rest = &[];
+            return;
+        };
+        self.rest = tail;
+        let index = usize::from(*index);
+        let (inputs, n_inputs) = (self.inputs, self.n_inputs.max(1));
+        let column = self.push_column();
+        for (slot, obs) in column.iter_mut().zip(inputs.chunks_exact(n_inputs)) {
+            *slot = obs.get(index).copied().unwrap_or(T::ZERO);
+        }
+    }
+
+    #[inline(always)]
+    fn constant(&mut self) {
+        let [_, lo, hi, tail @ ..] = self.rest else {
+            self.rest = &[];
+            return;
+        };
+        self.rest = tail;
+        let value: T = pool_constant(self.consts, *lo, *hi);
+        self.push_column().fill(value);
+    }
+
+    #[inline(always)]
+    fn unary(&mut self, f: impl Fn(T) -> T) {
+        let start = self.sp.saturating_sub(1).saturating_mul(self.lanes);
+        if let Some(column) = self.stack.get_mut(start..start.saturating_add(self.lanes)) {
+            for x in column {
+                *x = f(*x);
+            }
+        }
+        self.skip();
+    }
+
+    #[inline(always)]
+    fn binary(&mut self, f: impl Fn(T, T) -> T) {
+        // The top column holds the first operand, the one below the second; the result
+        // replaces the second.
+        let top = self.sp.saturating_sub(1).saturating_mul(self.lanes);
+        let (below, above) = self.stack.split_at_mut(top.min(self.stack.len()));
+        let second_start = top.saturating_sub(self.lanes);
+        if let (Some(second), Some(first)) =
+            (below.get_mut(second_start..), above.get(..self.lanes))
+        {
+            for (s, &a) in second.iter_mut().zip(first) {
+                *s = f(a, *s);
+            }
+        }
+        self.sp = self.sp.saturating_sub(1);
+        self.skip();
+    }
+
+    #[inline(always)]
+    fn skip(&mut self) {
         self.rest = self.rest.get(1..).unwrap_or(&[]);
     }
 }

@@ -1,4 +1,10 @@
 //! dsp-train: Deep Symbolic Policy search.
 
 pub mod anchor;
+pub mod bench;
+pub mod config;
 pub mod env;
+pub mod evaluate;
+pub mod plot;
+pub mod rollout;
+pub mod search;

@@ -65,7 +65,10 @@ fn replay(trace: &Trace, steps_limit: Option<usize>) -> (usize, Vec<String>) {
     let mut mismatches = Vec::new();
     for ep in &trace.episodes {
         env.reset(ep.seed, &mut obs);
-        let label = format!("{} {} seed {} ({})", trace.stack, trace.env, ep.seed, ep.driver);
+        let label = format!(
+            "{} {} seed {} ({})",
+            trace.stack, trace.env, ep.seed, ep.driver
+        );
         if bits(&obs) != bits(&ep.obs[0]) {
             mismatches.push(format!("{label}: reset obs {obs:?} != {:?}", ep.obs[0]));
             continue;
@@ -75,7 +78,11 @@ fn replay(trace: &Trace, steps_limit: Option<usize>) -> (usize, Vec<String>) {
             let s = env.step(&ep.actions[t], &mut obs);
             steps += 1;
             let want = &ep.obs[t + 1];
-            if bits(&obs) != bits(want) || s.reward.to_bits() != ep.rewards[t].to_bits() || s.terminated != ep.terminated[t] || s.truncated != ep.truncated[t] {
+            if bits(&obs) != bits(want)
+                || s.reward.to_bits() != ep.rewards[t].to_bits()
+                || s.terminated != ep.terminated[t]
+                || s.truncated != ep.truncated[t]
+            {
                 mismatches.push(format!(
                     "{label} step {t}: obs {obs:?} vs {want:?}, reward {} vs {}, terminated {} vs {}, truncated {} vs {}",
                     s.reward, ep.rewards[t], s.terminated, ep.terminated[t], s.truncated, ep.truncated[t]
@@ -96,7 +103,15 @@ fn initial_states_match(trace: &Trace) {
     let mut obs = vec![0.0; env.spec().observation_size];
     for init in &trace.initial_states {
         env.reset(init.seed, &mut obs);
-        assert_eq!(bits(&obs), bits(&init.obs), "{} {} seed {}: {obs:?} vs {:?}", trace.stack, trace.env, init.seed, init.obs);
+        assert_eq!(
+            bits(&obs),
+            bits(&init.obs),
+            "{} {} seed {}: {obs:?} vs {:?}",
+            trace.stack,
+            trace.env,
+            init.seed,
+            init.obs
+        );
     }
     assert!(trace.initial_states.len() >= 7);
 }
@@ -108,14 +123,33 @@ macro_rules! exact_trace_test {
             let trace = load($path);
             initial_states_match(&trace);
             let (steps, mismatches) = replay(&trace, None);
-            assert!(mismatches.is_empty(), "{steps} steps replayed; mismatches:\n{}", mismatches.join("\n"));
+            assert!(
+                mismatches.is_empty(),
+                "{steps} steps replayed; mismatches:\n{}",
+                mismatches.join("\n")
+            );
             assert!(steps > 500, "{steps}");
         }
     };
 }
 
-exact_trace_test!(cartpole_continuous_v0_matches_dso, "gym-0.15.4/CartPoleContinuous-v0.json");
-exact_trace_test!(mountain_car_v0_matches_gym_0_15_4, "gym-0.15.4/MountainCarContinuous-v0.json");
-exact_trace_test!(mountain_car_v0_matches_gymnasium, "gymnasium-1/MountainCarContinuous-v0.json");
-exact_trace_test!(pendulum_v0_matches_gym_0_15_4, "gym-0.15.4/Pendulum-v0.json");
-exact_trace_test!(pendulum_v1_matches_gymnasium, "gymnasium-1/Pendulum-v1.json");
+exact_trace_test!(
+    cartpole_continuous_v0_matches_dso,
+    "gym-0.15.4/CartPoleContinuous-v0.json"
+);
+exact_trace_test!(
+    mountain_car_v0_matches_gym_0_15_4,
+    "gym-0.15.4/MountainCarContinuous-v0.json"
+);
+exact_trace_test!(
+    mountain_car_v0_matches_gymnasium,
+    "gymnasium-1/MountainCarContinuous-v0.json"
+);
+exact_trace_test!(
+    pendulum_v0_matches_gym_0_15_4,
+    "gym-0.15.4/Pendulum-v0.json"
+);
+exact_trace_test!(
+    pendulum_v1_matches_gymnasium,
+    "gymnasium-1/Pendulum-v1.json"
+);

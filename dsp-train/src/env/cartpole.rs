@@ -106,4 +106,13 @@ impl Env for CartPoleContinuous {
             truncated: self.time.tick(self.spec.max_episode_steps),
         }
     }
+
+    /// +1 per step until the time limit.
+    fn return_bound(&self) -> Option<f64> {
+        Some(
+            self.spec
+                .max_episode_steps
+                .saturating_sub(self.time.steps()) as f64,
+        )
+    }
 }

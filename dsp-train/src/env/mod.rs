@@ -111,6 +111,14 @@ pub trait Env: Send {
     /// Applies `action` (clipped to the bounds as the reference does) and writes the next
     /// observation.
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Step;
+
+    /// An upper bound on the total reward still to come in this episode, from the current state,
+    /// whatever the actions; `None` if the environment cannot bound it. The trainer uses it to
+    /// stop scoring candidates that can no longer matter (docs/training.md), so it must never
+    /// be lower than what an episode can actually still earn.
+    fn return_bound(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Counts steps for the time limit.

@@ -123,4 +123,9 @@ impl Env for MountainCarContinuous {
             truncated: self.time.tick(self.spec.max_episode_steps),
         }
     }
+
+    /// Every step costs `0.1*a^2 >= 0`; reaching the goal, once, earns 100.
+    fn return_bound(&self) -> Option<f64> {
+        Some(100.0)
+    }
 }

@@ -124,4 +124,9 @@ impl Env for Pendulum {
             truncated: self.time.tick(self.spec.max_episode_steps),
         }
     }
+
+    /// Every reward is a negated cost.
+    fn return_bound(&self) -> Option<f64> {
+        Some(0.0)
+    }
 }

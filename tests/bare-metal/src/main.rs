@@ -25,7 +25,7 @@ fn run<T: dsp_runtime::Precision>(len: usize, obs_value: T) -> T {
     let Ok(policy) = Policy::<T>::decode(bytes) else {
         return T::ZERO;
     };
-    let obs = [black_box(obs_value); 16];
+    let obs = [black_box(obs_value); 64];
     let mut actions = [T::ZERO; 4];
     let mut scratch = [T::ZERO; 64];
     let n_in = policy.n_inputs().min(16);
@@ -45,7 +45,21 @@ fn run<T: dsp_runtime::Precision>(len: usize, obs_value: T) -> T {
         .evaluator::<4, 1, 8>()
         .map(|e| e.act(&[obs_value; 4])[0])
         .unwrap_or(T::ZERO);
-    actions.iter().fold(fixed, |acc, &x| acc + x)
+    // The batched interpreter, on up to four lanes.
+    let lanes = black_box(4usize).min(4);
+    let mut lane_actions = [T::ZERO; 16];
+    let mut lane_scratch = [T::ZERO; 256];
+    let (Some(lo), Some(la), Some(ls)) = (
+        obs.get(..n_in * lanes),
+        lane_actions.get_mut(..n_out * lanes),
+        lane_scratch.get_mut(..depth * lanes),
+    ) else {
+        return T::ZERO;
+    };
+    if policy.act_lanes(lanes, lo, la, ls).is_err() {
+        return T::ZERO;
+    }
+    actions.iter().chain(lane_actions.iter()).fold(fixed, |acc, &x| acc + x)
 }
 
 #[unsafe(no_mangle)]

@@ -397,4 +397,14 @@ impl Env for BipedalWalker {
             truncated: self.time.tick(self.spec.max_episode_steps),
         }
     }
+
+    /// Rewards telescope the shaping potential `130 x / 30 - 5 |angle|` (minus motor costs); the
+    /// hull cannot get past the end of the terrain, so the rest of an episode earns at most
+    /// `130 * (terrain length + 1) / 30 - shaping`. A fall replaces the last reward by -100.
+    fn return_bound(&self) -> Option<f64> {
+        let max_shaping = 130.0 * (TERRAIN_LENGTH as f64 * TERRAIN_STEP + 1.0) / SCALE;
+        self.episode
+            .prev_shaping
+            .map(|shaping| max_shaping - shaping)
+    }
 }

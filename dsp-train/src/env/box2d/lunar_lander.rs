@@ -357,4 +357,11 @@ impl Env for LunarLanderContinuous {
             truncated: self.time.tick(self.spec.max_episode_steps),
         }
     }
+
+    /// Rewards telescope the shaping potential, which is at most 20 (both legs down, at rest on
+    /// the pad), minus fuel; an ending replaces the last step's reward by +100 or -100. So the
+    /// rest of an episode earns at most `20 - shaping + 100`.
+    fn return_bound(&self) -> Option<f64> {
+        self.episode.prev_shaping.map(|shaping| 120.0 - shaping)
+    }
 }

@@ -1,0 +1,131 @@
+//! `dsp-train bench`: the figures that decide how long a search takes, on a fixed short
+//! workload: environment steps per second alone, steps per second with a symbolic policy
+//! computing every action through the runtime, and the search's expressions per second.
+
+use std::time::Instant;
+
+use crate::config::SearchConfig;
+use crate::env;
+use crate::rollout::{RuntimeController, run_episode};
+use crate::search::Search;
+use crate::search::library::Library;
+use crate::search::run::{Observer, RunState};
+
+/// What `bench` measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figures {
+    pub env: String,
+    pub env_steps_per_second: f64,
+    pub policy_steps_per_second: f64,
+    pub policy: String,
+    pub expressions_per_second: f64,
+    pub iterations: usize,
+    pub threads: usize,
+    pub unique_fraction: f64,
+}
+
+impl std::fmt::Display for Figures {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "{} on {} thread(s)", self.env, self.threads)?;
+        writeln!(
+            f,
+            "  environment alone          {:>12.0} steps/s (1 thread, zero actions)",
+            self.env_steps_per_second
+        )?;
+        writeln!(
+            f,
+            "  with a symbolic policy     {:>12.0} steps/s (1 thread, a = {})",
+            self.policy_steps_per_second, self.policy
+        )?;
+        write!(
+            f,
+            "  search                     {:>12.0} expressions/s ({} iterations of the default configuration, {:.0}% of samples new)",
+            self.expressions_per_second,
+            self.iterations,
+            100.0 * self.unique_fraction
+        )
+    }
+}
+
+struct Quiet;
+
+impl Observer for Quiet {
+    fn iteration(&self, _: &RunState, _: &Library) {}
+    fn checkpoint(&self, _: &RunState) {}
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
+/// Runs the workload in the current rayon pool.
+pub fn run(env_id: &str) -> Result<Figures, String> {
+    let registration = env::lookup(env_id).map_err(|e| e.to_string())?;
+    let mut e = env::make(env_id).map_err(|e| e.to_string())?;
+    let spec = e.spec().clone();
+
+    // The environment alone.
+    let mut obs = vec![0.0; spec.observation_size];
+    let zeros = vec![0.0; spec.action_size()];
+    let start = Instant::now();
+    let mut steps = 0u64;
+    let mut seed = 0;
+    e.reset(seed, &mut obs);
+    while start.elapsed().as_secs_f64() < 1.0 {
+        for _ in 0..1000 {
+            steps += 1;
+            if e.step(&zeros, &mut obs).done() {
+                seed = (seed + 1) % 10;
+                e.reset(seed, &mut obs);
+            }
+        }
+    }
+    let env_rate = steps as f64 / start.elapsed().as_secs_f64();
+
+    // With a policy whose every action goes through the runtime.
+    let formula = match spec.observation_size {
+        1 => "-s1".to_string(),
+        2 => "10*s2 + 0.1*s1".to_string(),
+        _ => "-2*s2 - (8*s2 + 2*s3)/s1".to_string(),
+    };
+    let expr =
+        dsp_codegen::infix::parse(&formula, spec.observation_size).map_err(|e| e.to_string())?;
+    let bounds = spec.action_bounds.clone();
+    let actions = vec![expr; spec.action_size()];
+    let policy = dsp_codegen::PolicyFile::new(None, spec.observation_size, bounds, actions)
+        .map_err(|e| e.to_string())?;
+    let bytes = policy.to_bytecode::<f64>().map_err(|e| e.to_string())?;
+    let decoded = dsp_runtime::Policy::<f64>::decode(&bytes).map_err(|e| e.to_string())?;
+    let mut controller = RuntimeController::new(decoded);
+    let start = Instant::now();
+    let mut steps = 0u64;
+    let mut seed = 0;
+    while start.elapsed().as_secs_f64() < 1.0 {
+        steps += run_episode(e.as_mut(), &mut controller, seed, |_, _, _, _, _| {}).steps as u64;
+        seed = (seed + 1) % 10;
+    }
+    let policy_rate = steps as f64 / start.elapsed().as_secs_f64();
+
+    // The search itself: 25 iterations of one restart of the default configuration.
+    let mut config = SearchConfig::for_env(env_id);
+    config.restarts = 1;
+    config.budget = 25 * config.batch_size;
+    config.constant_optimization.enabled = false;
+    let search =
+        Search::new(&registration.qualified_id(), config.clone()).map_err(|e| e.to_string())?;
+    let mut states = search.initial_states();
+    let start = Instant::now();
+    search.run(&mut states, &Quiet);
+    let seconds = start.elapsed().as_secs_f64();
+    let log = &states[0].log;
+    let evaluated: usize = log.iter().map(|l| l.evaluated).sum();
+    Ok(Figures {
+        env: registration.qualified_id(),
+        env_steps_per_second: env_rate,
+        policy_steps_per_second: policy_rate,
+        policy: formula,
+        expressions_per_second: config.budget as f64 / seconds,
+        iterations: log.len(),
+        threads: rayon::current_num_threads(),
+        unique_fraction: evaluated as f64 / config.budget as f64,
+    })
+}

@@ -1,0 +1,100 @@
+//! Held-out evaluation: a policy's returns over many seeds, in f64 or in the deployment
+//! precision f32, in parallel and in seed order (so the figures do not depend on threads).
+
+use dsp_codegen::{FloatType, PolicyFile};
+use dsp_runtime::{Policy, Precision};
+use rayon::prelude::*;
+
+use crate::env::{Env, Registration};
+use crate::rollout::{Episode, ReturnStats, RuntimeController, run_episode};
+
+/// Why a policy cannot be evaluated in an environment.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EvalError(pub String);
+
+impl std::fmt::Display for EvalError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for EvalError {}
+
+/// Checks that `policy` fits the environment: observation size and action dimensions.
+pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<(), EvalError> {
+    let env = registration.make().ok_or_else(|| {
+        EvalError(format!(
+            "{} needs the {:?} feature",
+            registration.qualified_id(),
+            registration.feature.unwrap_or("?")
+        ))
+    })?;
+    let spec = env.spec();
+    if policy.observation_size != spec.observation_size
+        || policy.action_bounds.len() != spec.action_size()
+    {
+        return Err(EvalError(format!(
+            "the policy reads {} inputs and writes {} actions; {} has {} observations and {} actions",
+            policy.observation_size,
+            policy.action_bounds.len(),
+            registration.qualified_id(),
+            spec.observation_size,
+            spec.action_size()
+        )));
+    }
+    Ok(())
+}
+
+/// The episodes of `policy` from each seed, in precision `float`.
+pub fn episodes(
+    policy: &PolicyFile,
+    registration: &Registration,
+    seeds: &[u64],
+    float: FloatType,
+) -> Result<Vec<Episode>, EvalError> {
+    check_fits(policy, registration)?;
+    let bytes = match float {
+        FloatType::F32 => policy.to_bytecode::<f32>(),
+        FloatType::F64 => policy.to_bytecode::<f64>(),
+    }
+    .map_err(|e| EvalError(format!("the policy cannot run in {}: {e}", float.name())))?;
+    Ok(match float {
+        FloatType::F32 => run_all::<f32>(&bytes, registration, seeds),
+        FloatType::F64 => run_all::<f64>(&bytes, registration, seeds),
+    })
+}
+
+fn run_all<T: Precision>(bytes: &[u8], registration: &Registration, seeds: &[u64]) -> Vec<Episode> {
+    // Chunks of seeds per task: one environment per chunk, results collected in seed order.
+    seeds
+        .par_chunks(16)
+        .flat_map_iter(|chunk| {
+            let mut env: Box<dyn Env> = registration
+                .make()
+                .unwrap_or_else(|| panic!("checked by check_fits"));
+            let policy = Policy::<T>::decode(bytes)
+                .unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
+            let mut controller = RuntimeController::new(policy);
+            chunk
+                .iter()
+                .map(|&seed| run_episode(env.as_mut(), &mut controller, seed, |_, _, _, _, _| {}))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Return statistics over `episodes` consecutive seeds from `first_seed`.
+pub fn evaluate(
+    policy: &PolicyFile,
+    registration: &Registration,
+    first_seed: u64,
+    episodes: usize,
+    float: FloatType,
+) -> Result<ReturnStats, EvalError> {
+    let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
+    let returns: Vec<f64> = self::episodes(policy, registration, &seeds, float)?
+        .iter()
+        .map(|e| e.total_reward)
+        .collect();
+    Ok(ReturnStats::of(&returns))
+}

@@ -1,0 +1,592 @@
+//! `dsp-train`: search for symbolic policies, evaluate them, record their trajectories.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use dsp_codegen::{Expr, FloatType, PolicyFile};
+use dsp_train::config::SearchConfig;
+use dsp_train::env::{self, Env};
+use dsp_train::evaluate;
+use dsp_train::rollout::{ReturnStats, RuntimeController, run_episode};
+use dsp_train::search::Search;
+use dsp_train::search::library::Library;
+use dsp_train::search::run::{Observer, RunState};
+use indicatif::{ProgressBar, ProgressStyle};
+
+mod output;
+
+#[derive(Parser)]
+#[command(
+    name = "dsp-train",
+    version,
+    about = "Deep Symbolic Policy: search for control policies that are short formulas"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Search for a symbolic policy and write it, with its training record, into a directory.
+    Search(SearchArgs),
+    /// Mean, std, min and max return of a policy over held-out seeds.
+    Eval(EvalArgs),
+    /// Record one episode of a policy as CSV.
+    Rollout(RolloutArgs),
+    /// List the environments with their sizes and bounds.
+    Envs,
+    /// Expressions per second and environment steps per second on a fixed short workload.
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct SearchArgs {
+    /// Environment id (see `dsp-train envs`).
+    #[arg(long, required_unless_present = "resume")]
+    env: Option<String>,
+    /// Output directory (created if missing).
+    #[arg(long, required_unless_present = "resume")]
+    out: Option<PathBuf>,
+    /// Continue the interrupted search in this directory.
+    #[arg(long, conflicts_with_all = ["env", "out", "config"])]
+    resume: Option<PathBuf>,
+    /// Seed of the search.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// JSON file with configuration values (see docs/training.md).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Expressions sampled per restart.
+    #[arg(long)]
+    budget: Option<usize>,
+    /// Independent restarts; the best is kept.
+    #[arg(long)]
+    restarts: Option<usize>,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Skip constant optimization of the best expression.
+    #[arg(long)]
+    no_constant_optimization: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Precision {
+    F64,
+    F32,
+}
+
+impl Precision {
+    fn float(self) -> FloatType {
+        match self {
+            Precision::F64 => FloatType::F64,
+            Precision::F32 => FloatType::F32,
+        }
+    }
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// A policy.json (or give --env and --expr).
+    #[arg(required_unless_present = "expr", conflicts_with = "expr")]
+    policy: Option<PathBuf>,
+    /// Environment: the policy's own by default.
+    #[arg(long)]
+    env: Option<String>,
+    /// One infix expression per action dimension, e.g. "10*s3 + s4".
+    #[arg(long, requires = "env", allow_hyphen_values = true)]
+    expr: Vec<String>,
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// Evaluate in f32 as an f32 firmware would.
+    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    precision: Precision,
+    /// Print the statistics as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct RolloutArgs {
+    policy: PathBuf,
+    #[arg(long)]
+    seed: u64,
+    /// Where to write the trajectory.
+    #[arg(long)]
+    csv: PathBuf,
+    #[arg(long)]
+    env: Option<String>,
+    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    precision: Precision,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Environment of the search workload.
+    #[arg(long, default_value = "Pendulum-v0")]
+    env: String,
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            let text = e.to_string();
+            eprintln!(
+                "dsp-train: {} (see --help)",
+                text.lines()
+                    .next()
+                    .unwrap_or("invalid arguments")
+                    .trim_start_matches("error: ")
+            );
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Command::Search(a) => search(a),
+        Command::Eval(a) => eval(a),
+        Command::Rollout(a) => rollout(a),
+        Command::Envs => {
+            envs();
+            Ok(())
+        }
+        Command::Bench(a) => bench(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("dsp-train: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| format!("thread pool: {e}"))
+}
+
+/// Reports progress, writes checkpoints, and answers Ctrl-C.
+struct Progress {
+    bar: ProgressBar,
+    out: PathBuf,
+    interrupted: &'static AtomicBool,
+    /// The latest state of every restart, for checkpoints and the best-so-far policy.
+    states: Mutex<Vec<Option<RunState>>>,
+    expressions: AtomicUsize,
+    start: Instant,
+    errors: Mutex<Vec<String>>,
+    library: Library,
+}
+
+impl Observer for Progress {
+    fn iteration(&self, state: &RunState, library: &Library) {
+        self.bar.inc(1);
+        let done = self
+            .expressions
+            .fetch_add(state.log.last().map_or(0, |_| 1), Ordering::Relaxed)
+            + 1;
+        let per_iteration = state
+            .log
+            .last()
+            .map_or(0, |l| l.expressions / l.iteration.max(1));
+        let rate = (done * per_iteration) as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
+        if let Some(best) = state.best() {
+            let formula = dsp_codegen::infix::print(&library.expr(&best.tokens));
+            self.bar.set_message(format!(
+                "{rate:.0} expr/s  restart {}  best {:.2}  a = {formula}",
+                state.restart, best.reward
+            ));
+        }
+    }
+
+    fn checkpoint(&self, state: &RunState) {
+        let mut states = self.states.lock().unwrap_or_else(|e| e.into_inner());
+        states[state.restart] = Some(state.clone());
+        let all: Vec<RunState> = states.iter().flatten().cloned().collect();
+        if let Err(e) = output::write_checkpoint(&self.out, &all)
+            .and_then(|()| output::write_records(&self.out, &all, &self.library))
+        {
+            self.errors
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push(e);
+        }
+    }
+
+    fn should_stop(&self) -> bool {
+        self.interrupted.load(Ordering::Relaxed)
+    }
+}
+
+fn search(args: SearchArgs) -> Result<(), String> {
+    // The configuration: defaults for the environment, then the file, then the flags; or, on
+    // resume, exactly what the interrupted search resolved.
+    let (env_id, out, mut config, resumed) = match &args.resume {
+        Some(dir) => {
+            let (env_id, config) = output::read_config(dir)?;
+            (
+                env_id,
+                dir.clone(),
+                config,
+                Some(output::read_checkpoint(dir)?),
+            )
+        }
+        None => {
+            let env_id = args.env.clone().unwrap_or_default();
+            env::lookup(&env_id).map_err(|e| e.to_string())?;
+            let mut config = SearchConfig::for_env(&env_id);
+            if let Some(path) = &args.config {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                config = config
+                    .merge_json(&text)
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
+            }
+            (env_id, args.out.clone().unwrap_or_default(), config, None)
+        }
+    };
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    if let Some(budget) = args.budget {
+        config.budget = budget;
+    }
+    if let Some(restarts) = args.restarts {
+        config.restarts = restarts;
+    }
+    if args.no_constant_optimization {
+        config.constant_optimization.enabled = false;
+    }
+    let search = Search::new(&env_id, config.clone()).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    output::write_config(&out, &search.spec.qualified_id(), &config)?;
+
+    let mut states = match resumed {
+        Some(states) if states.len() == config.restarts => states,
+        Some(states) => {
+            return Err(format!(
+                "{}: the checkpoint has {} restarts, the config {}",
+                out.display(),
+                states.len(),
+                config.restarts
+            ));
+        }
+        None => search.initial_states(),
+    };
+    let interrupted: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    ctrlc::set_handler(move || {
+        if interrupted.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\ndsp-train: stopping after this iteration (Ctrl-C again to quit at once)");
+    })
+    .map_err(|e| format!("Ctrl-C handler: {e}"))?;
+
+    let total: usize = states
+        .iter()
+        .map(|s| config.iterations() - s.iteration.min(config.iterations()))
+        .sum();
+    let bar = ProgressBar::new(total as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} it  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let progress = Progress {
+        bar,
+        out: out.clone(),
+        interrupted,
+        states: Mutex::new(states.iter().cloned().map(Some).collect()),
+        expressions: AtomicUsize::new(0),
+        start: Instant::now(),
+        errors: Mutex::new(Vec::new()),
+        library: search.library.clone(),
+    };
+    // Threads are how the search runs, not what it finds: they are not part of the config.
+    let pool = thread_pool(args.threads.unwrap_or(0))?;
+    let started = Instant::now();
+    pool.install(|| search.run(&mut states, &progress));
+    progress.bar.finish_and_clear();
+    if let Some(e) = progress
+        .errors
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .first()
+    {
+        return Err(e.clone());
+    }
+    output::write_checkpoint(&out, &states)?;
+    output::write_records(&out, &states, &search.library)?;
+
+    if interrupted.load(Ordering::Relaxed) {
+        let (_, best) = search
+            .best(&states)
+            .ok_or("interrupted before any expression was evaluated")?;
+        let mut policy = search.policy(&best.tokens);
+        policy.provenance = Some(dsp_codegen::Provenance {
+            dsp_version: env!("CARGO_PKG_VERSION").into(),
+            seed: Some(config.seed),
+            train_reward: Some(best.reward),
+            config: serde_json::to_value(&config).ok(),
+            extra: [("interrupted".to_string(), serde_json::Value::Bool(true))]
+                .into_iter()
+                .collect(),
+            ..Default::default()
+        });
+        output::write_text(&out.join("policy.json"), &policy.to_json())?;
+        eprintln!(
+            "interrupted: best so far written to {}; continue with --resume {}",
+            out.join("policy.json").display(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let finished = pool
+        .install(|| search.finish(&states))
+        .map_err(|e| e.to_string())?;
+    let mut policy = finished.policy;
+    if let Some(p) = policy.provenance.as_mut() {
+        p.extra.insert(
+            "wall_seconds".into(),
+            serde_json::json!((started.elapsed().as_secs_f64() * 10.0).round() / 10.0),
+        );
+        if let Ok(now) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+            p.extra.insert("created_unix".into(), now.as_secs().into());
+        }
+    }
+    output::write_text(&out.join("policy.json"), &policy.to_json())?;
+    let formula = policy.formulas()[0].clone();
+    println!("a = {formula}");
+    println!(
+        "found      {}",
+        dsp_codegen::infix::print(&search.library.expr(&finished.found.tokens))
+    );
+    println!(
+        "train reward {:.3} (restart {}), held-out mean over {} episodes {:.3} (std {:.3}){}",
+        finished.found.reward,
+        finished.restart,
+        finished.heldout_after.episodes,
+        finished.heldout_after.mean,
+        finished.heldout_after.std,
+        if finished.optimization.as_ref().is_some_and(|o| o.improved) {
+            format!(
+                ", {:.3} before constant optimization",
+                finished.heldout_before.mean
+            )
+        } else {
+            String::new()
+        }
+    );
+    println!("wrote {}", out.join("policy.json").display());
+    Ok(())
+}
+
+/// The policy to evaluate: a file, or expressions for an environment.
+fn load_policy(
+    path: Option<&Path>,
+    env_override: Option<&str>,
+    exprs: &[String],
+) -> Result<(PolicyFile, String), String> {
+    if let Some(path) = path {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let policy =
+            PolicyFile::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let env_id = match (env_override, &policy.env) {
+            (Some(e), _) => e.to_string(),
+            (None, Some(e)) => e.clone(),
+            (None, None) => {
+                return Err(format!(
+                    "{}: the policy names no environment; give --env",
+                    path.display()
+                ));
+            }
+        };
+        return Ok((policy, env_id));
+    }
+    let env_id = env_override.unwrap_or_default().to_string();
+    let spec = env::make(&env_id)
+        .map_err(|e| e.to_string())?
+        .spec()
+        .clone();
+    if exprs.len() != spec.action_size() {
+        return Err(format!(
+            "{} has {} action dimensions: give --expr once for each",
+            spec.qualified_id(),
+            spec.action_size()
+        ));
+    }
+    let actions = exprs
+        .iter()
+        .enumerate()
+        .map(|(i, text)| {
+            dsp_codegen::infix::parse(text, spec.observation_size)
+                .map_err(|e| format!("--expr {} {text:?}: {e}", i + 1))
+        })
+        .collect::<Result<Vec<Expr>, String>>()?;
+    let policy = PolicyFile::new(
+        Some(spec.qualified_id()),
+        spec.observation_size,
+        spec.action_bounds.clone(),
+        actions,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok((policy, env_id))
+}
+
+fn eval(args: EvalArgs) -> Result<(), String> {
+    let (policy, env_id) = load_policy(args.policy.as_deref(), args.env.as_deref(), &args.expr)?;
+    let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
+    if args.episodes == 0 {
+        return Err("--episodes: must be at least 1".into());
+    }
+    let stats: ReturnStats = evaluate::evaluate(
+        &policy,
+        &registration,
+        args.first_seed,
+        args.episodes,
+        args.precision.float(),
+    )
+    .map_err(|e| e.to_string())?;
+    if args.json {
+        let json = serde_json::json!({
+            "env": registration.qualified_id(),
+            "policy": policy.formulas(),
+            "precision": args.precision.float().name(),
+            "episodes": stats.episodes, "first_seed": args.first_seed,
+            "mean": stats.mean, "std": stats.std, "min": stats.min, "max": stats.max,
+        });
+        println!("{json}");
+    } else {
+        for (i, f) in policy.formulas().iter().enumerate() {
+            println!("a{} = {f}", i + 1);
+        }
+        println!(
+            "{} {}: {} episodes from seed {}: mean {:.3}  std {:.3}  min {:.3}  max {:.3}",
+            registration.qualified_id(),
+            args.precision.float().name(),
+            stats.episodes,
+            args.first_seed,
+            stats.mean,
+            stats.std,
+            stats.min,
+            stats.max
+        );
+    }
+    Ok(())
+}
+
+fn rollout(args: RolloutArgs) -> Result<(), String> {
+    let (policy, env_id) = load_policy(Some(&args.policy), args.env.as_deref(), &[])?;
+    let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
+    evaluate::check_fits(&policy, &registration).map_err(|e| e.to_string())?;
+    let mut env: Box<dyn Env> = env::make(&env_id).map_err(|e| e.to_string())?;
+    let float = args.precision.float();
+    let bytes = match float {
+        FloatType::F32 => policy.to_bytecode::<f32>(),
+        FloatType::F64 => policy.to_bytecode::<f64>(),
+    }
+    .map_err(|e| format!("the policy cannot run in {}: {e}", float.name()))?;
+    let spec = env.spec().clone();
+    let mut csv = String::from("step");
+    for i in 0..spec.observation_size {
+        csv.push_str(&format!(",s{}", i + 1));
+    }
+    for i in 0..spec.action_size() {
+        csv.push_str(&format!(",a{}", i + 1));
+    }
+    csv.push_str(",reward,terminated,truncated\n");
+    let mut record = |t: usize, obs: &[f64], act: &[f64], step: &env::Step, _next: &[f64]| {
+        csv.push_str(&t.to_string());
+        for v in obs.iter().chain(act) {
+            csv.push_str(&format!(",{v:?}"));
+        }
+        csv.push_str(&format!(
+            ",{:?},{},{}\n",
+            step.reward, step.terminated, step.truncated
+        ));
+    };
+    let episode = match float {
+        FloatType::F32 => {
+            let p = dsp_runtime::Policy::<f32>::decode(&bytes).map_err(|e| e.to_string())?;
+            run_episode(
+                env.as_mut(),
+                &mut RuntimeController::new(p),
+                args.seed,
+                &mut record,
+            )
+        }
+        FloatType::F64 => {
+            let p = dsp_runtime::Policy::<f64>::decode(&bytes).map_err(|e| e.to_string())?;
+            run_episode(
+                env.as_mut(),
+                &mut RuntimeController::new(p),
+                args.seed,
+                &mut record,
+            )
+        }
+    };
+    output::write_text(&args.csv, &csv)?;
+    println!(
+        "{} steps, return {:.3}{}; wrote {}",
+        episode.steps,
+        episode.total_reward,
+        if episode.terminated {
+            ", terminated"
+        } else {
+            ""
+        },
+        args.csv.display()
+    );
+    Ok(())
+}
+
+fn envs() {
+    println!(
+        "{:<40} {:>4} {:>8} {:>6}  {:<11} summary",
+        "id", "obs", "actions", "steps", "reference"
+    );
+    for r in env::registry() {
+        match r.make() {
+            Some(e) => {
+                let s = e.spec();
+                let bounds: Vec<String> = s
+                    .action_bounds
+                    .iter()
+                    .map(|(lo, hi)| format!("[{lo}, {hi}]"))
+                    .collect();
+                println!(
+                    "{:<40} {:>4} {:>8} {:>6}  {:<11} {}; actions in {}",
+                    r.qualified_id(),
+                    s.observation_size,
+                    s.action_size(),
+                    s.max_episode_steps,
+                    s.reference.name(),
+                    s.summary,
+                    bounds.join(" ")
+                );
+            }
+            None => println!(
+                "{:<40} (needs `--features {}`)",
+                r.qualified_id(),
+                r.feature.unwrap_or("?")
+            ),
+        }
+    }
+}
+
+fn bench(args: BenchArgs) -> Result<(), String> {
+    output::bench(&args.env)
+}

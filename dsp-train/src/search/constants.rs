@@ -1,0 +1,230 @@
+//! Constant optimization (DSP^o, method.md section 7): the best expression's constants become
+//! free parameters, fitted to the closed-loop reward by CMA-ES (gradient-free: the reward is not
+//! differentiable).
+//!
+//! The parametrization gives the optimizer more freedom than the sampled constants alone, as the
+//! paper's optimized policies show: the expression's top-level sum `t1 + t2 - t3` becomes
+//! `c1*t1 + c2*t2 + c3*t3 + c0` (starting at `c = (1, 1, -1)`, `c0 = 0`), and every constant
+//! inside the terms is free as well.
+
+use cmaes::{CMAESOptions, DVector};
+use dsp_codegen::{Expr, PolicyFile, Term};
+use dsp_runtime::Op;
+
+use crate::env::Registration;
+use crate::evaluate::{EvalError, episodes};
+
+/// The expression as terms of its top-level sum, with their signs.
+#[derive(Clone, Debug, PartialEq)]
+struct SumForm {
+    /// `(sign, prefix terms)` of each addend.
+    addends: Vec<(f64, Vec<Term>)>,
+}
+
+/// The subexpression starting at `terms[at]`, and the index just past it.
+fn subtree(terms: &[Term], at: usize) -> (&[Term], usize) {
+    let mut open = 1usize;
+    let mut end = at;
+    while open > 0 {
+        open = open - 1
+            + match terms[end] {
+                Term::Op(op) => usize::from(op.arity()),
+                _ => 0,
+            };
+        end += 1;
+    }
+    (&terms[at..end], end)
+}
+
+fn split(terms: &[Term], sign: f64, out: &mut Vec<(f64, Vec<Term>)>) {
+    match terms.first() {
+        Some(Term::Op(op @ (Op::Add | Op::Sub))) => {
+            let (left, next) = subtree(terms, 1);
+            let (right, _) = subtree(terms, next);
+            split(left, sign, out);
+            split(right, if *op == Op::Sub { -sign } else { sign }, out);
+        }
+        _ => out.push((sign, terms.to_vec())),
+    }
+}
+
+impl SumForm {
+    fn of(expr: &Expr) -> SumForm {
+        let mut addends = Vec::new();
+        split(expr.terms(), 1.0, &mut addends);
+        SumForm { addends }
+    }
+
+    /// Initial parameters: the signs, the offset 0, then the addends' constants in order.
+    fn initial(&self) -> Vec<f64> {
+        let mut p: Vec<f64> = self.addends.iter().map(|(s, _)| *s).collect();
+        p.push(0.0);
+        for (_, t) in &self.addends {
+            p.extend(t.iter().filter_map(|t| {
+                if let Term::Const(c) = t {
+                    Some(*c)
+                } else {
+                    None
+                }
+            }));
+        }
+        p
+    }
+
+    /// `c1*t1 + c2*t2 + ... + c0` with the constants of the terms replaced by the parameters.
+    fn build(&self, params: &[f64], n_inputs: usize) -> Option<Expr> {
+        let k = self.addends.len();
+        let mut inner = params[k + 1..].iter();
+        if params.iter().any(|p| !p.is_finite()) {
+            return None;
+        }
+        // k adds, then the k products and the offset: in prefix, `add add a b c` is
+        // `(a + b) + c`, so this sums left to right: ((c1*t1 + c2*t2) + ...) + c0.
+        let mut terms: Vec<Term> = vec![Term::Op(Op::Add); k];
+        for (i, (_, addend)) in self.addends.iter().enumerate() {
+            terms.push(Term::Op(Op::Mul));
+            terms.push(Term::Const(params[i]));
+            for t in addend {
+                terms.push(match t {
+                    Term::Const(_) => Term::Const(*inner.next()?),
+                    other => *other,
+                });
+            }
+        }
+        terms.push(Term::Const(params[k]));
+        Expr::new(terms, n_inputs).ok()
+    }
+}
+
+/// The outcome of constant optimization.
+#[derive(Clone, Debug)]
+pub struct Optimized {
+    pub expr: Expr,
+    /// Mean return on the optimization episodes before and after.
+    pub before: f64,
+    pub after: f64,
+    /// Objective evaluations spent.
+    pub evaluations: usize,
+    /// Whether the optimized expression replaced the original (it must do better).
+    pub improved: bool,
+}
+
+/// Fits the constants of action `action` of `policy` to the mean return over `seeds`.
+pub fn optimize(
+    policy: &PolicyFile,
+    action: usize,
+    registration: &Registration,
+    seeds: &[u64],
+    evaluations: usize,
+    seed: u64,
+) -> Result<Optimized, EvalError> {
+    let original = policy.actions[action].clone();
+    let form = SumForm::of(&original);
+    let n_inputs = policy.observation_size;
+    let score = |expr: &Expr| -> f64 {
+        let mut candidate = policy.clone();
+        candidate.actions[action] = expr.clone();
+        match episodes(&candidate, registration, seeds, dsp_codegen::FloatType::F64) {
+            Ok(eps) => eps.iter().map(|e| e.total_reward).sum::<f64>() / eps.len() as f64,
+            Err(_) => f64::NEG_INFINITY,
+        }
+    };
+    let before = score(&original);
+    let start = form.initial();
+    // Search in relative units: parameter i moves by about max(|p_i|, 0.1) per unit step.
+    let scales: Vec<f64> = start.iter().map(|p| p.abs().max(0.1)).collect();
+    let point = |u: &DVector<f64>| -> Vec<f64> {
+        start
+            .iter()
+            .zip(&scales)
+            .zip(u.iter())
+            .map(|((p, s), u)| p + s * u)
+            .collect()
+    };
+    let objective = |u: &DVector<f64>| -> f64 {
+        match form.build(&point(u), n_inputs) {
+            // CMA-ES minimizes; a policy that cannot be built is as bad as it gets.
+            Some(expr) => {
+                let r = score(&expr);
+                if r.is_finite() { -r } else { 1e300 }
+            }
+            None => 1e300,
+        }
+    };
+    let mut cma = CMAESOptions::new(vec![0.0; start.len()], 0.3)
+        .max_function_evals(evaluations)
+        .seed(seed)
+        .build(objective)
+        .map_err(|e| EvalError(format!("constant optimization: {e:?}")))?;
+    let result = cma.run();
+    let evaluations_done = cma.function_evals();
+    let best = result
+        .overall_best
+        .map(|b| point(&b.point))
+        .and_then(|p| form.build(&p, n_inputs));
+    match best {
+        Some(expr) => {
+            let after = score(&expr);
+            if after > before {
+                Ok(Optimized {
+                    expr,
+                    before,
+                    after,
+                    evaluations: evaluations_done,
+                    improved: true,
+                })
+            } else {
+                Ok(Optimized {
+                    expr: original,
+                    before,
+                    after: before,
+                    evaluations: evaluations_done,
+                    improved: false,
+                })
+            }
+        }
+        None => Ok(Optimized {
+            expr: original,
+            before,
+            after: before,
+            evaluations: evaluations_done,
+            improved: false,
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn expr(text: &str) -> Expr {
+        dsp_codegen::infix::parse(text, 4).unwrap()
+    }
+
+    #[test]
+    fn the_top_level_sum_gets_a_coefficient_per_term_and_an_offset() {
+        let form = SumForm::of(&expr("10*s3 + s4 - sin(s1)"));
+        assert_eq!(form.addends.len(), 3);
+        assert_eq!(form.initial(), [1.0, 1.0, -1.0, 0.0, 10.0]);
+        let rebuilt = form.build(&form.initial(), 4).unwrap();
+        assert_eq!(
+            dsp_codegen::infix::print(&rebuilt),
+            "1*(10*s3) + 1*s4 + -1*sin(s1) + 0"
+        );
+        let moved = form.build(&[2.0, 0.5, -1.0, 0.25, 9.0], 4).unwrap();
+        assert_eq!(
+            dsp_codegen::infix::print(&moved),
+            "2*(9*s3) + 0.5*s4 + -1*sin(s1) + 0.25"
+        );
+    }
+
+    #[test]
+    fn a_single_term_is_scaled_and_offset() {
+        let form = SumForm::of(&expr("s1/s2"));
+        assert_eq!(form.initial(), [1.0, 0.0]);
+        assert_eq!(
+            dsp_codegen::infix::print(&form.build(&[3.0, -1.0], 4).unwrap()),
+            "3*(s1/s2) + -1"
+        );
+    }
+}

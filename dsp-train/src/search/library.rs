@@ -1,0 +1,178 @@
+//! The token library the policy generator samples from: operators, constants and inputs.
+
+use dsp_codegen::{Expr, Term};
+use dsp_runtime::{Op, Token};
+
+/// One token of the library.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LibraryToken {
+    Op(Op),
+    /// 0-based input index: `Input(0)` is `s1`.
+    Input(u8),
+    Const(f64),
+}
+
+impl LibraryToken {
+    pub fn arity(self) -> usize {
+        match self {
+            LibraryToken::Op(op) => usize::from(op.arity()),
+            LibraryToken::Input(_) | LibraryToken::Const(_) => 0,
+        }
+    }
+
+    pub fn name(self) -> String {
+        match self {
+            LibraryToken::Op(op) => op.name().to_string(),
+            LibraryToken::Input(i) => format!("s{}", u16::from(i) + 1),
+            LibraryToken::Const(c) => dsp_codegen::expr::number_text(c),
+        }
+    }
+}
+
+/// The library: tokens in a fixed order (ops, then constants, then inputs), indexed by `u8`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Library {
+    tokens: Vec<LibraryToken>,
+    consts: Vec<f64>,
+    n_inputs: usize,
+}
+
+/// Why a library cannot be built.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LibraryError(pub String);
+
+impl std::fmt::Display for LibraryError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for LibraryError {}
+
+impl Library {
+    /// A library from op names and constant values, plus inputs `s1..s{n_inputs}`.
+    pub fn new(ops: &[String], consts: &[f64], n_inputs: usize) -> Result<Library, LibraryError> {
+        let mut tokens = Vec::new();
+        for name in ops {
+            let op = Op::from_name(name).ok_or_else(|| {
+                let known: Vec<&str> = Op::ALL.iter().map(|o| o.name()).collect();
+                LibraryError(format!("unknown op {name:?}; known: {}", known.join(", ")))
+            })?;
+            if tokens.contains(&LibraryToken::Op(op)) {
+                return Err(LibraryError(format!("op {name:?} is listed twice")));
+            }
+            tokens.push(LibraryToken::Op(op));
+        }
+        for &c in consts {
+            if !c.is_finite() {
+                return Err(LibraryError(format!("constant {c} is not finite")));
+            }
+            if consts
+                .iter()
+                .filter(|&&d| d.to_bits() == c.to_bits())
+                .count()
+                > 1
+            {
+                return Err(LibraryError(format!("constant {c} is listed twice")));
+            }
+            tokens.push(LibraryToken::Const(c));
+        }
+        if n_inputs == 0 || n_inputs > 255 {
+            return Err(LibraryError(format!(
+                "{n_inputs} inputs: a library has 1 to 255"
+            )));
+        }
+        tokens.extend((0..n_inputs).map(|i| LibraryToken::Input(i as u8)));
+        if !tokens.iter().any(|t| t.arity() > 0) {
+            return Err(LibraryError("the library has no operator".into()));
+        }
+        if tokens.len() > 250 {
+            return Err(LibraryError(format!(
+                "{} tokens: a library has at most 250",
+                tokens.len()
+            )));
+        }
+        Ok(Library {
+            tokens,
+            consts: consts.to_vec(),
+            n_inputs,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.tokens.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tokens.is_empty()
+    }
+
+    pub fn token(&self, index: u8) -> LibraryToken {
+        self.tokens[usize::from(index)]
+    }
+
+    pub fn tokens(&self) -> &[LibraryToken] {
+        &self.tokens
+    }
+
+    pub fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+
+    pub fn arity(&self, index: u8) -> usize {
+        self.token(index).arity()
+    }
+
+    /// Index of the library token `t`, if present.
+    pub fn index_of(&self, t: LibraryToken) -> Option<u8> {
+        self.tokens.iter().position(|&u| u == t).map(|i| i as u8)
+    }
+
+    /// The constant pool runtime tokens refer to: the library's constants, in order.
+    pub fn const_pool(&self) -> &[f64] {
+        &self.consts
+    }
+
+    /// Runtime tokens for a sampled token sequence (prefix order).
+    pub fn runtime_tokens(&self, sequence: &[u8]) -> Vec<Token> {
+        sequence
+            .iter()
+            .map(|&i| match self.token(i) {
+                LibraryToken::Op(op) => Token::Op(op),
+                LibraryToken::Input(k) => Token::Input(k),
+                LibraryToken::Const(c) => {
+                    let slot = self
+                        .consts
+                        .iter()
+                        .position(|d| d.to_bits() == c.to_bits())
+                        .unwrap_or(0);
+                    Token::Const(slot as u16)
+                }
+            })
+            .collect()
+    }
+
+    /// The expression a sampled sequence stands for.
+    pub fn expr(&self, sequence: &[u8]) -> Expr {
+        let terms = sequence
+            .iter()
+            .map(|&i| match self.token(i) {
+                LibraryToken::Op(op) => Term::Op(op),
+                LibraryToken::Input(k) => Term::Input(k),
+                LibraryToken::Const(c) => Term::Const(c),
+            })
+            .collect();
+        // Sequences come from the sampler, whose constraints only complete valid trees.
+        Expr::new(terms, self.n_inputs)
+            .unwrap_or_else(|e| panic!("sampler produced an invalid expression: {e}"))
+    }
+
+    /// Names for policy.json's `library` field: op names and constants.
+    pub fn names(&self) -> Vec<String> {
+        self.tokens
+            .iter()
+            .filter(|t| !matches!(t, LibraryToken::Input(_)))
+            .map(|t| t.name())
+            .collect()
+    }
+}

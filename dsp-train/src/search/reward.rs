@@ -1,0 +1,169 @@
+//! The policy evaluator (method.md section 5): a candidate's reward is its mean return over a
+//! fixed set of training episodes, its actions computed by dsp-runtime exactly as firmware
+//! would compute them.
+//!
+//! The episodes run in lockstep: one environment per training seed, and every step the policy
+//! computes all their actions in one batched call ([`dsp_runtime::Policy::act_lanes`]). That
+//! amortizes the interpreter's dispatch, and it lets an evaluation stop as soon as the
+//! candidate provably cannot reach the threshold the trainer still cares about: the returns so
+//! far plus every episode's [`Env::return_bound`] are an upper bound on its reward.
+
+use dsp_runtime::{Policy, PolicyParts, Token};
+
+use super::library::Library;
+use super::run::{Outcome, Scorer};
+use crate::env::{Env, Registration};
+
+/// How often (in steps) a running evaluation compares its bound with the threshold.
+const CHECK_EVERY: usize = 8;
+
+/// Scores token sequences in one environment.
+#[derive(Clone)]
+pub struct RewardFunction {
+    registration: Registration,
+    library: Library,
+    bounds: (f64, f64),
+    seeds: Vec<u64>,
+}
+
+/// A thread's environments (one per training seed) and buffers.
+pub struct Worker {
+    envs: Vec<Box<dyn Env>>,
+    obs: Vec<f64>,
+    actions: Vec<f64>,
+    scratch: Vec<f64>,
+    returns: Vec<f64>,
+    done: Vec<bool>,
+}
+
+impl RewardFunction {
+    /// Rewards for single-action policies of `registration`'s environment.
+    pub fn new(
+        registration: Registration,
+        library: Library,
+        bounds: (f64, f64),
+        seeds: Vec<u64>,
+    ) -> RewardFunction {
+        RewardFunction {
+            registration,
+            library,
+            bounds,
+            seeds,
+        }
+    }
+
+    fn make_env(&self) -> Box<dyn Env> {
+        // The registration was checked to be available when the search was set up.
+        self.registration.make().unwrap_or_else(|| {
+            panic!(
+                "{} is not available in this build",
+                self.registration.qualified_id()
+            )
+        })
+    }
+
+    pub fn seeds(&self) -> &[u64] {
+        &self.seeds
+    }
+
+    /// The f64 bytecode of the single-action policy `tokens` stands for.
+    pub fn bytecode(&self, tokens: &[u8]) -> Vec<u8> {
+        let program: Vec<Token> = self.library.runtime_tokens(tokens);
+        let programs: [&[Token]; 1] = [&program];
+        let parts = PolicyParts {
+            n_inputs: self.library.n_inputs(),
+            bounds: &[self.bounds],
+            consts: self.library.const_pool(),
+            programs: &programs,
+        };
+        // Sampled sequences are complete, in-range expressions: encoding cannot fail.
+        let mut bytes = vec![
+            0;
+            parts
+                .encoded_len()
+                .unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"))
+        ];
+        parts
+            .encode(&mut bytes)
+            .unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"));
+        bytes
+    }
+}
+
+impl Scorer for RewardFunction {
+    type Worker = Worker;
+
+    fn worker(&self) -> Worker {
+        let lanes = self.seeds.len();
+        let envs: Vec<Box<dyn Env>> = (0..lanes).map(|_| self.make_env()).collect();
+        let n_obs = envs[0].spec().observation_size;
+        Worker {
+            envs,
+            obs: vec![0.0; lanes * n_obs],
+            actions: vec![0.0; lanes],
+            scratch: Vec::new(),
+            returns: vec![0.0; lanes],
+            done: vec![false; lanes],
+        }
+    }
+
+    fn score(&self, w: &mut Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {
+        let bytes = self.bytecode(tokens);
+        let policy = Policy::<f64>::decode(&bytes)
+            .unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
+        let lanes = self.seeds.len();
+        let n_obs = policy.n_inputs();
+        w.scratch.resize(policy.stack_depth() * lanes, 0.0);
+        for (k, (env, obs)) in w
+            .envs
+            .iter_mut()
+            .zip(w.obs.chunks_exact_mut(n_obs))
+            .enumerate()
+        {
+            env.reset(self.seeds[k], obs);
+        }
+        w.returns.fill(0.0);
+        w.done.fill(false);
+        let mut active = lanes;
+        let mut next = vec![0.0; n_obs];
+        let mut step = 0;
+        while active > 0 {
+            // Sizes come from the same policy and environment: this cannot fail.
+            let _ = policy.act_lanes(lanes, &w.obs, &mut w.actions, &mut w.scratch);
+            for k in 0..lanes {
+                if w.done[k] {
+                    continue;
+                }
+                let s = w.envs[k].step(&w.actions[k..k + 1], &mut next);
+                w.obs[k * n_obs..(k + 1) * n_obs].copy_from_slice(&next);
+                w.returns[k] += s.reward;
+                if s.done() {
+                    w.done[k] = true;
+                    active -= 1;
+                }
+            }
+            step += 1;
+            if step % CHECK_EVERY == 0 && active > 0 {
+                let limit = threshold();
+                if limit > f64::NEG_INFINITY {
+                    if let Some(bound) = upper_bound(&w.envs, &w.returns, &w.done) {
+                        if bound < limit {
+                            return Outcome::Below(bound);
+                        }
+                    }
+                }
+            }
+        }
+        Outcome::Exact(w.returns.iter().sum::<f64>() / lanes as f64)
+    }
+}
+
+/// The best mean return the candidate could still reach, if every unfinished episode can bound
+/// its rest.
+fn upper_bound(envs: &[Box<dyn Env>], returns: &[f64], done: &[bool]) -> Option<f64> {
+    let mut total = 0.0;
+    for ((env, r), d) in envs.iter().zip(returns).zip(done) {
+        total += r + if *d { 0.0 } else { env.return_bound()? };
+    }
+    Some(total / envs.len() as f64)
+}

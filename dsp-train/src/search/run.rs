@@ -1,0 +1,542 @@
+//! One run of the search: sample, score, train, repeat (method.md section 6).
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha12Rng;
+use serde::{Deserialize, Serialize};
+
+use super::generator::{Adam, Generator};
+use super::library::Library;
+use super::prior::Prior;
+use crate::config::SearchConfig;
+
+/// One row of the training log.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationLog {
+    pub iteration: usize,
+    /// Expressions sampled so far in this run.
+    pub expressions: usize,
+    /// Best reward (mean training return) so far.
+    pub best: f64,
+    /// The batch's (1 - epsilon) quantile of rewards.
+    pub quantile: f64,
+    /// Mean reward over the batch's samples whose reward was computed exactly.
+    pub mean: f64,
+    /// Samples whose scoring stopped early: proven below the quantile, reward not computed.
+    pub screened: usize,
+    /// Mean over the batch of the discounted entropy of the sampling distributions.
+    pub entropy: f64,
+    pub mean_length: f64,
+    /// Distinct expressions in the batch.
+    pub unique: usize,
+    /// Expressions scored for the first time in this batch (the others were cached).
+    pub evaluated: usize,
+    /// Seconds since the run started (or resumed).
+    pub seconds: f64,
+}
+
+/// An expression and its reward.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scored {
+    pub tokens: Vec<u8>,
+    /// Mean return over the training episodes.
+    pub reward: f64,
+}
+
+/// The best distinct expressions seen, by reward, then by length.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct HallOfFame {
+    pub entries: Vec<Scored>,
+}
+
+impl HallOfFame {
+    fn offer(&mut self, capacity: usize, tokens: &[u8], reward: f64) {
+        if self.entries.iter().any(|e| e.tokens == tokens) {
+            return;
+        }
+        let better = |a: &Scored, reward: f64, len: usize| {
+            a.reward > reward || (a.reward == reward && a.tokens.len() <= len)
+        };
+        if self.entries.len() == capacity
+            && self
+                .entries
+                .last()
+                .is_some_and(|last| better(last, reward, tokens.len()))
+        {
+            return;
+        }
+        let at = self
+            .entries
+            .iter()
+            .position(|e| !better(e, reward, tokens.len()))
+            .unwrap_or(self.entries.len());
+        self.entries.insert(
+            at,
+            Scored {
+                tokens: tokens.to_vec(),
+                reward,
+            },
+        );
+        self.entries.truncate(capacity);
+    }
+
+    pub fn best(&self) -> Option<&Scored> {
+        self.entries.first()
+    }
+}
+
+/// Everything a run needs to continue exactly where it stopped.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunState {
+    pub restart: usize,
+    /// Iterations done.
+    pub iteration: usize,
+    pub generator: Generator,
+    pub adam: Adam,
+    pub rng: ChaCha12Rng,
+    pub hall: HallOfFame,
+    pub log: Vec<IterationLog>,
+}
+
+impl RunState {
+    pub fn new(config: &SearchConfig, library: &Library, restart: usize) -> RunState {
+        let mut rng = ChaCha12Rng::seed_from_u64(config.seed.wrapping_add(restart as u64));
+        let generator = Generator::new(library, config.hidden, &mut rng);
+        let adam = Adam::new(generator.params().len(), config.learning_rate);
+        RunState {
+            restart,
+            iteration: 0,
+            generator,
+            adam,
+            rng,
+            hall: HallOfFame::default(),
+            log: Vec::new(),
+        }
+    }
+
+    pub fn best(&self) -> Option<&Scored> {
+        self.hall.best()
+    }
+}
+
+/// What a run reports while it goes.
+pub trait Observer: Sync {
+    /// After every iteration.
+    fn iteration(&self, state: &RunState, library: &Library);
+    /// Every `checkpoint_every` iterations and when the run ends.
+    fn checkpoint(&self, state: &RunState);
+    /// Polled once per iteration: stop the run early (Ctrl-C).
+    fn should_stop(&self) -> bool;
+}
+
+/// The (1 - epsilon) quantile with numpy's "higher" interpolation: the smallest sample at or
+/// above the virtual index `(1 - epsilon) * (n - 1)`.
+pub fn quantile_higher(values: &[f64], q: f64) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let index = (q * (sorted.len() - 1) as f64).ceil() as usize;
+    sorted[index.min(sorted.len() - 1)]
+}
+
+/// The risk-seeking policy gradient's choice of samples and their weights: the samples at or
+/// above the quantile, each weighted by `reward - quantile`.
+pub fn risk_seeking_selection(rewards: &[f64], epsilon: f64) -> (f64, Vec<(usize, f64)>) {
+    let threshold = quantile_higher(rewards, 1.0 - epsilon);
+    let kept = rewards
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| **r >= threshold)
+        .map(|(i, r)| (i, r - threshold))
+        .collect();
+    (threshold, kept)
+}
+
+/// What scoring an expression established: its reward, or only that the reward is below a
+/// bound (the evaluation stopped once the bound fell under the threshold that mattered).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Outcome {
+    Exact(f64),
+    Below(f64),
+}
+
+/// Scores expressions: a pure function of the token sequence. `Worker` is per-thread state
+/// (environment instances), so that scoring runs in parallel without sharing.
+pub trait Scorer: Sync {
+    type Worker;
+    fn worker(&self) -> Self::Worker;
+    /// The expression's reward; a scorer may instead return `Below(b)` as soon as it can prove
+    /// the reward is at most `b < threshold()` (the threshold may rise while it runs).
+    fn score(
+        &self,
+        worker: &mut Self::Worker,
+        tokens: &[u8],
+        threshold: &dyn Fn() -> f64,
+    ) -> Outcome;
+}
+
+/// The risk-seeking loss of a batch (method.md section 6), from the kept samples' advantages
+/// `R - R_eps`, negative log-likelihoods and discounted entropies:
+/// `mean[(R - R_eps) * (-log p)] - eta * mean[sum_t gamma^t H_t]`.
+///
+/// [`run`] descends its gradient, accumulated per sample by
+/// [`Generator::accumulate_gradient`] with weights `advantage / n` and `eta / n`.
+pub fn risk_seeking_loss(kept: &[(f64, f64, f64)], eta: f64) -> f64 {
+    let n = kept.len() as f64;
+    let pg: f64 = kept
+        .iter()
+        .map(|(advantage, nlp, _)| advantage * nlp)
+        .sum::<f64>()
+        / n;
+    let entropy: f64 = kept.iter().map(|(_, _, h)| h).sum::<f64>() / n;
+    pg - eta * entropy
+}
+
+/// The scorer's memory: identical expressions are evaluated once per run.
+pub struct RewardCache {
+    scores: HashMap<Vec<u8>, Outcome>,
+}
+
+impl RewardCache {
+    pub fn new() -> RewardCache {
+        RewardCache {
+            scores: HashMap::new(),
+        }
+    }
+}
+
+impl Default for RewardCache {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The `k`-th largest of the exactly known rewards, counting each sample: the lowest reward the
+/// top `k` samples can have, and so a lower bound on the batch's quantile while rewards are
+/// still coming in. Capped by the hall of fame's entry bar, below which a reward matters to
+/// nobody either.
+struct Threshold {
+    k: usize,
+    /// Exact rewards with their multiplicities in the batch.
+    known: Vec<(f64, usize)>,
+    hall_bar: f64,
+}
+
+impl Threshold {
+    fn add(&mut self, reward: f64, count: usize) -> f64 {
+        self.known.push((reward, count));
+        self.known.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut seen = 0;
+        for &(r, c) in &self.known {
+            seen += c;
+            if seen >= self.k {
+                return r.min(self.hall_bar);
+            }
+        }
+        f64::NEG_INFINITY
+    }
+}
+
+fn load(bits: &AtomicU64) -> f64 {
+    f64::from_bits(bits.load(Ordering::Relaxed))
+}
+
+/// Scores a batch: every sample gets its exact reward, or a bound proving it is below both the
+/// batch's quantile and the hall of fame's bar. Returns the outcomes (by sample) and how many
+/// expressions were scored.
+///
+/// Which samples end up screened depends on the order evaluations finish in, but the exact
+/// rewards, the quantile, the selected samples and the hall of fame do not.
+fn score_batch<S: Scorer>(
+    scorer: &S,
+    batch: &[&[u8]],
+    k: usize,
+    hall_bar: f64,
+    cache: &mut RewardCache,
+) -> (Vec<Outcome>, usize) {
+    // Distinct expressions with their multiplicities, most frequent first: frequent samples
+    // are the likely good ones, and scoring them first raises the threshold early.
+    let mut distinct: Vec<(&[u8], usize)> = Vec::new();
+    let mut index: HashMap<&[u8], usize> = HashMap::new();
+    for &t in batch {
+        match index.get(t) {
+            Some(&i) => distinct[i].1 += 1,
+            None => {
+                index.insert(t, distinct.len());
+                distinct.push((t, 1));
+            }
+        }
+    }
+    distinct.sort_by(|a, b| b.1.cmp(&a.1));
+    let mut threshold = Threshold {
+        k,
+        known: Vec::new(),
+        hall_bar,
+    };
+    let mut start = f64::NEG_INFINITY;
+    for &(t, c) in &distinct {
+        if let Some(Outcome::Exact(r)) = cache.scores.get(t) {
+            start = threshold.add(*r, c);
+        }
+    }
+    // A cached bound under the starting threshold stays under it: the threshold only rises.
+    let todo: Vec<(&[u8], usize)> = distinct
+        .iter()
+        .copied()
+        .filter(|(t, _)| match cache.scores.get(*t) {
+            None => true,
+            Some(Outcome::Exact(_)) => false,
+            Some(Outcome::Below(b)) => *b >= start,
+        })
+        .collect();
+    let threshold = Mutex::new(threshold);
+    let current = AtomicU64::new(start.to_bits());
+    let next = AtomicUsize::new(0);
+    let results: Vec<Mutex<Option<Outcome>>> = todo.iter().map(|_| Mutex::new(None)).collect();
+    let workers = rayon::current_num_threads().min(todo.len());
+    rayon::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|_| {
+                let mut worker = scorer.worker();
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(tokens, count)) = todo.get(i) else {
+                        break;
+                    };
+                    let outcome = scorer.score(&mut worker, tokens, &|| load(&current));
+                    if let Outcome::Exact(r) = outcome {
+                        // Stored under the lock: the k-th largest only rises as rewards are
+                        // added, and storing in lock order keeps the shared value rising too.
+                        let mut t = threshold.lock().unwrap_or_else(|e| e.into_inner());
+                        let raised = t.add(r, count);
+                        current.store(raised.to_bits(), Ordering::Relaxed);
+                    }
+                    *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(outcome);
+                }
+            });
+        }
+    });
+    for ((tokens, _), result) in todo.iter().zip(results) {
+        if let Some(outcome) = result.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            cache.scores.insert(tokens.to_vec(), outcome);
+        }
+    }
+    let outcomes = batch.iter().map(|t| cache.scores[*t]).collect();
+    (outcomes, todo.len())
+}
+
+/// Runs iterations until the budget is spent or the observer asks to stop.
+#[allow(clippy::too_many_arguments)]
+pub fn run<S: Scorer>(
+    config: &SearchConfig,
+    library: &Library,
+    prior: &Prior,
+    reward: &S,
+    reward_scale: Option<(f64, f64)>,
+    state: &mut RunState,
+    cache: &mut RewardCache,
+    observer: &dyn Observer,
+) {
+    let start = Instant::now();
+    let offset = state.log.last().map_or(0.0, |l| l.seconds);
+    let iterations = config.iterations();
+    let m = config.batch_size;
+    // The quantile is the k-th largest reward of the batch (numpy's "higher" interpolation).
+    let k = m - ((1.0 - config.epsilon) * (m - 1) as f64).ceil() as usize;
+    while state.iteration < iterations {
+        if observer.should_stop() {
+            break;
+        }
+        let batch = state
+            .generator
+            .sample(library, prior, m, config.entropy_gamma, &mut state.rng);
+        let tokens: Vec<&[u8]> = batch.iter().map(|s| s.tokens.as_slice()).collect();
+        let hall_bar = if state.hall.entries.len() == config.hall_of_fame {
+            state
+                .hall
+                .entries
+                .last()
+                .map_or(f64::NEG_INFINITY, |e| e.reward)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, cache);
+        let exact: Vec<Option<f64>> = outcomes
+            .iter()
+            .map(|o| {
+                if let Outcome::Exact(r) = o {
+                    Some(*r)
+                } else {
+                    None
+                }
+            })
+            .collect();
+        for (s, r) in batch.iter().zip(&exact) {
+            if let Some(r) = r {
+                state.hall.offer(config.hall_of_fame, &s.tokens, *r);
+            }
+        }
+
+        // The policy gradient on scaled rewards. Screened samples are below the quantile by
+        // construction, so the selection sees every reward it needs.
+        let scale = |r: f64| match reward_scale {
+            Some((lo, hi)) => (r - lo) / (hi - lo),
+            None => r,
+        };
+        let scaled: Vec<f64> = exact
+            .iter()
+            .map(|r| r.map_or(f64::NEG_INFINITY, scale))
+            .collect();
+        let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
+        let n_kept = kept.len() as f64;
+        let mut grad = vec![0.0; state.generator.params().len()];
+        for &(i, advantage) in &kept {
+            state.generator.accumulate_gradient(
+                library,
+                prior,
+                &batch[i].tokens,
+                advantage / n_kept,
+                config.entropy_weight / n_kept,
+                config.entropy_gamma,
+                &mut grad,
+            );
+        }
+        let (params, adam) = (state.generator.params_mut(), &mut state.adam);
+        adam.step(params, &grad);
+
+        state.iteration += 1;
+        let unique = {
+            let mut t = tokens.clone();
+            t.sort();
+            t.dedup();
+            t.len()
+        };
+        let quantile = match reward_scale {
+            Some((lo, hi)) => lo + threshold * (hi - lo),
+            None => threshold,
+        };
+        let known: Vec<f64> = exact.iter().flatten().copied().collect();
+        state.log.push(IterationLog {
+            iteration: state.iteration,
+            expressions: state.iteration * m,
+            best: state.hall.best().map_or(f64::NEG_INFINITY, |b| b.reward),
+            quantile,
+            mean: known.iter().sum::<f64>() / known.len().max(1) as f64,
+            screened: exact.iter().filter(|r| r.is_none()).count(),
+            entropy: batch.iter().map(|s| s.entropy).sum::<f64>() / batch.len() as f64,
+            mean_length: batch.iter().map(|s| s.tokens.len()).sum::<usize>() as f64
+                / batch.len() as f64,
+            unique,
+            evaluated,
+            seconds: offset + start.elapsed().as_secs_f64(),
+        });
+        observer.iteration(state, library);
+        if state.iteration % config.checkpoint_every == 0 {
+            observer.checkpoint(state);
+        }
+    }
+    observer.checkpoint(state);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Quiet;
+    impl Observer for Quiet {
+        fn iteration(&self, _: &RunState, _: &Library) {}
+        fn checkpoint(&self, _: &RunState) {}
+        fn should_stop(&self) -> bool {
+            false
+        }
+    }
+
+    /// Rewards expressions by how many times they use `s2`, minus their length: the optimum is
+    /// a short expression that is mostly `s2`.
+    struct CountS2;
+    impl Scorer for CountS2 {
+        type Worker = ();
+        fn worker(&self) {}
+        fn score(&self, _: &mut (), tokens: &[u8], _: &dyn Fn() -> f64) -> Outcome {
+            Outcome::Exact(
+                tokens.iter().filter(|&&t| t == 5).count() as f64 - 0.1 * tokens.len() as f64,
+            )
+        }
+    }
+
+    #[test]
+    fn quantile_uses_the_higher_sample() {
+        let ten: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(quantile_higher(&ten, 0.9), 10.0); // index ceil(0.9 * 9) = 9
+        assert_eq!(quantile_higher(&ten, 0.5), 6.0); // ceil(4.5) = 5
+        assert_eq!(quantile_higher(&[5.0, 3.0, 1.0, 4.0, 2.0], 0.5), 3.0); // ceil(2.0) = 2
+        assert_eq!(quantile_higher(&[2.0, 2.0, 2.0], 0.9), 2.0);
+    }
+
+    #[test]
+    fn selection_keeps_the_top_samples_with_their_advantages() {
+        let rewards = [0.1, 0.5, 0.9, 0.7, 0.3];
+        // epsilon 0.4: the 0.6 quantile, index ceil(0.6 * 4) = 3 of [0.1 0.3 0.5 0.7 0.9].
+        let (threshold, kept) = risk_seeking_selection(&rewards, 0.4);
+        assert_eq!(threshold, 0.7);
+        assert_eq!(kept.len(), 2);
+        assert_eq!(kept[0].0, 2);
+        assert!((kept[0].1 - 0.2).abs() < 1e-15);
+        assert_eq!(kept[1], (3, 0.0));
+        // Ties at the quantile are all kept.
+        let (t, kept) = risk_seeking_selection(&[1.0, 3.0, 3.0, 3.0, 0.0], 0.1);
+        assert_eq!((t, kept.len()), (3.0, 3));
+    }
+
+    #[test]
+    fn loss_matches_a_hand_computation() {
+        // Two kept samples: advantages 0.2 and 0.0, -log p 3.0 and 5.0, entropies 4.0 and 6.0.
+        // pg = (0.2*3 + 0*5)/2 = 0.3; entropy term = 0.01 * (4 + 6)/2 = 0.05.
+        let loss = risk_seeking_loss(&[(0.2, 3.0, 4.0), (0.0, 5.0, 6.0)], 0.01);
+        assert!((loss - 0.25).abs() < 1e-15, "{loss}");
+    }
+
+    #[test]
+    fn the_policy_gradient_learns_a_simple_reward() {
+        let mut config = SearchConfig::default();
+        config.budget = 100 * config.batch_size;
+        let library = Library::new(&["add".into(), "mul".into(), "sin".into()], &[1.0], 3).unwrap();
+        assert_eq!(
+            library.token(5),
+            super::super::library::LibraryToken::Input(1)
+        );
+        let prior = Prior::new(&library, config.prior.clone());
+        let mut state = RunState::new(&config, &library, 0);
+        run(
+            &config,
+            &library,
+            &prior,
+            &CountS2,
+            None,
+            &mut state,
+            &mut RewardCache::new(),
+            &Quiet,
+        );
+        let first = &state.log[0];
+        let last = state.log.last().unwrap();
+        eprintln!(
+            "mean {} -> {}, quantile {} -> {}, entropy {} -> {}",
+            first.mean, last.mean, first.quantile, last.quantile, first.entropy, last.entropy
+        );
+        assert!(
+            last.mean > first.mean + 1.0,
+            "mean reward {} -> {}",
+            first.mean,
+            last.mean
+        );
+        assert!(
+            last.quantile > first.quantile,
+            "quantile {} -> {}",
+            first.quantile,
+            last.quantile
+        );
+    }
+}

@@ -1,0 +1,394 @@
+//! The command line, end to end: a short seeded search, evaluation, rollout, resume and
+//! interruption, determinism across thread counts, and every error path as one line.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn dsp_train(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dsp-train"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A search small enough for a test: two iterations, few evaluation episodes.
+const TINY: &str = r#"{"budget": 400, "restarts": 2, "evaluation": {"episodes": 20},
+    "constant_optimization": {"episodes": 5, "evaluations": 40}}"#;
+
+fn tiny_config(dir: &Path) -> PathBuf {
+    let path = dir.join("tiny.json");
+    std::fs::write(&path, TINY).unwrap();
+    path
+}
+
+fn search(dir: &Path, out: &str, extra: &[&str]) -> Output {
+    let config = tiny_config(dir);
+    let out = dir.join(out);
+    let mut args = vec![
+        "search",
+        "--env",
+        "Pendulum-v0",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--seed",
+        "3",
+    ];
+    args.extend_from_slice(extra);
+    dsp_train(&args)
+}
+
+/// policy.json without the provenance fields that record when and how long.
+fn timeless(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .filter(|l| !l.contains("\"wall_seconds\"") && !l.contains("\"created_unix\""))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = search(dir.path(), "run", &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let run = dir.path().join("run");
+    for file in [
+        "policy.json",
+        "config.json",
+        "log.csv",
+        "hall_of_fame.csv",
+        "training.png",
+        "checkpoint.bin",
+    ] {
+        assert!(run.join(file).exists(), "{file} missing");
+    }
+    assert!(
+        std::fs::read(run.join("training.png"))
+            .unwrap()
+            .starts_with(b"\x89PNG")
+    );
+    let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 1 + 2 * 2, "{log}");
+    assert!(log.starts_with("restart,iteration,expressions,best,quantile,mean,screened,entropy,mean_length,unique,evaluated,seconds"));
+
+    let text = std::fs::read_to_string(run.join("policy.json")).unwrap();
+    let policy = dsp_codegen::PolicyFile::from_json(&text).unwrap();
+    let provenance = policy.provenance.clone().unwrap();
+    assert_eq!(provenance.seed, Some(3));
+    assert_eq!(provenance.heldout.as_ref().unwrap().episodes, 20);
+
+    // The evaluation CLI reproduces the held-out figure recorded in the provenance.
+    let eval = dsp_train(&[
+        "eval",
+        run.join("policy.json").to_str().unwrap(),
+        "--episodes",
+        "20",
+        "--json",
+    ]);
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    let stats: serde_json::Value = serde_json::from_str(stdout(&eval).trim()).unwrap();
+    assert_eq!(
+        stats["mean"].as_f64().unwrap().to_bits(),
+        provenance.heldout.unwrap().mean.to_bits()
+    );
+    let f32_eval = dsp_train(&[
+        "eval",
+        run.join("policy.json").to_str().unwrap(),
+        "--episodes",
+        "20",
+        "--precision",
+        "f32",
+    ]);
+    assert!(
+        f32_eval.status.success() && stdout(&f32_eval).contains("f32: 20 episodes"),
+        "{}",
+        stdout(&f32_eval)
+    );
+
+    // Codegen reads what the trainer wrote.
+    let c = dsp_codegen::emit_c(&policy, &dsp_codegen::COptions::default()).unwrap();
+    assert!(
+        c.header
+            .contains("void policy_act(const float obs[3], float act[1]);")
+    );
+    assert!(dsp_codegen::emit_rust(&policy, &dsp_codegen::RustOptions::default()).is_ok());
+    assert!(policy.to_bytecode::<f32>().is_ok());
+
+    // A rollout as CSV.
+    let csv = dir.path().join("episode.csv");
+    let r = dsp_train(&[
+        "rollout",
+        run.join("policy.json").to_str().unwrap(),
+        "--seed",
+        "7",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(rows.starts_with("step,s1,s2,s3,a1,reward,terminated,truncated\n"));
+    assert_eq!(rows.lines().count(), 201);
+}
+
+#[test]
+fn the_policy_does_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(
+        search(dir.path(), "one", &["--threads", "1"])
+            .status
+            .success()
+    );
+    assert!(
+        search(dir.path(), "two", &["--threads", "2"])
+            .status
+            .success()
+    );
+    assert_eq!(
+        timeless(&dir.path().join("one/policy.json")),
+        timeless(&dir.path().join("two/policy.json"))
+    );
+}
+
+#[test]
+fn a_resumed_search_ends_where_an_uninterrupted_one_does() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(
+        search(dir.path(), "whole", &["--budget", "600"])
+            .status
+            .success()
+    );
+    assert!(
+        search(dir.path(), "parts", &["--budget", "200"])
+            .status
+            .success()
+    );
+    let parts = dir.path().join("parts");
+    let resumed = dsp_train(&[
+        "search",
+        "--resume",
+        parts.to_str().unwrap(),
+        "--budget",
+        "600",
+    ]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    assert_eq!(
+        timeless(&dir.path().join("whole/policy.json")),
+        timeless(&parts.join("policy.json"))
+    );
+}
+
+#[test]
+fn ctrl_c_keeps_the_best_policy_so_far_and_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config(dir.path());
+    let out = dir.path().join("run");
+    let child = Command::new(env!("CARGO_BIN_EXE_dsp-train"))
+        .args([
+            "search",
+            "--env",
+            "Pendulum-v0",
+            "--out",
+            out.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+            "--budget",
+            "200000",
+            "--restarts",
+            "1",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the first checkpoint, then interrupt.
+    let start = std::time::Instant::now();
+    while !out.join("checkpoint.bin").exists() {
+        assert!(start.elapsed().as_secs() < 60, "no checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let text = std::fs::read_to_string(out.join("policy.json")).unwrap();
+    assert!(text.contains("\"interrupted\": true"), "{text}");
+    assert!(dsp_codegen::PolicyFile::from_json(&text).is_ok());
+    assert!(stderr(&output).contains("--resume"), "{}", stderr(&output));
+}
+
+#[test]
+fn envs_lists_every_environment_with_its_sizes() {
+    let out = dsp_train(&["envs"]);
+    assert!(out.status.success());
+    let text = stdout(&out);
+    for id in [
+        "CartPoleContinuous-v0",
+        "MountainCarContinuous-v0",
+        "gymnasium-1:MountainCarContinuous-v0",
+        "Pendulum-v0",
+        "Pendulum-v1",
+        "LunarLanderContinuous-v2",
+        "BipedalWalker-v3",
+    ] {
+        assert!(
+            text.lines().any(|l| l.starts_with(id)),
+            "{id} missing from:\n{text}"
+        );
+    }
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("Pendulum-v0") && l.contains("[-2, 2]")),
+        "{text}"
+    );
+}
+
+#[test]
+fn eval_takes_expressions_too() {
+    let out = dsp_train(&[
+        "eval",
+        "--env",
+        "Pendulum-v0",
+        "--expr",
+        "-2*s2 - (8*s2 + 2*s3)/s1",
+        "--episodes",
+        "10",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("a1 = -2*s2 - (8*s2 + 2*s3)/s1"),
+        "{}",
+        stdout(&out)
+    );
+}
+
+#[test]
+fn errors_are_one_line_with_a_non_zero_exit() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_string_lossy().into_owned()
+    };
+    let bad_key = write("bad_key.json", r#"{"batch_sise": 10}"#);
+    let bad_value = write("bad_value.json", r#"{"epsilon": 2}"#);
+    let bad_type = write("bad_type.json", r#"{"prior": {"max_length": "long"}}"#);
+    let cartpole = write(
+        "cartpole.json",
+        r#"{"env": "CartPoleContinuous-v0", "actions": [{"infix": "10*s3 + s4"}]}"#,
+    );
+    let broken = write(
+        "broken.json",
+        r#"{"env": "Pendulum-v0", "actions": [{"infix": "s1 +"}]}"#,
+    );
+    let file_in_the_way = write("file", "");
+    let out = d.join("out").to_string_lossy().into_owned();
+    let blocked = format!("{file_in_the_way}/sub");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["search", "--env", "Nope-v0", "--out", &out],
+            "dsp-train: unknown environment \"Nope-v0\"; known: CartPoleContinuous-v0, ",
+        ),
+        (
+            vec![
+                "search",
+                "--env",
+                "Pendulum-v0",
+                "--out",
+                &out,
+                "--config",
+                &bad_key,
+            ],
+            "bad_key.json: batch_sise: unknown key; known keys here: seed, restarts, budget, batch_size",
+        ),
+        (
+            vec![
+                "search",
+                "--env",
+                "Pendulum-v0",
+                "--out",
+                &out,
+                "--config",
+                &bad_value,
+            ],
+            "dsp-train: config: epsilon: 2: must be in (0, 1]",
+        ),
+        (
+            vec![
+                "search",
+                "--env",
+                "Pendulum-v0",
+                "--out",
+                &out,
+                "--config",
+                &bad_type,
+            ],
+            "bad_type.json: prior.max_length: invalid type: string \"long\"",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &blocked],
+            "file/sub",
+        ),
+        (vec!["search", "--env", "Pendulum-v0"], "required"),
+        (
+            vec!["search", "--frobnicate"],
+            "dsp-train: unexpected argument '--frobnicate' found (see --help)",
+        ),
+        (
+            vec!["eval", &cartpole, "--env", "Pendulum-v0"],
+            "the policy reads 4 inputs and writes 1 actions; Pendulum-v0 has 3 observations and 1 actions",
+        ),
+        (
+            vec!["eval", &broken],
+            "broken.json: actions[0].infix: at character 4: expression ends where an operand was expected",
+        ),
+        (
+            vec![
+                "eval",
+                "--env",
+                "Pendulum-v0",
+                "--expr",
+                "s1",
+                "--expr",
+                "s2",
+            ],
+            "Pendulum-v0 has 1 action dimensions: give --expr once for each",
+        ),
+        (
+            vec!["eval", "--env", "Pendulum-v0", "--expr", "s9"],
+            "--expr 1 \"s9\": at character 0: s9: the observation has 3 values",
+        ),
+        (
+            vec!["eval", "missing.json"],
+            "missing.json: No such file or directory",
+        ),
+        (
+            vec!["search", "--resume", d.to_str().unwrap()],
+            "config.json: No such file or directory",
+        ),
+        (vec!["bench", "--env", "Nope-v0"], "unknown environment"),
+    ];
+    for (args, message) in cases {
+        let o = dsp_train(&args);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        let e = stderr(&o);
+        assert_eq!(e.lines().count(), 1, "{args:?}: {e}");
+        assert!(e.contains(message), "{args:?}: {e}");
+    }
+    assert!(
+        !d.join("out").exists(),
+        "a failed search left an output directory"
+    );
+}
