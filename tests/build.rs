@@ -20,30 +20,15 @@ fn main() {
     println!("cargo:rerun-if-changed=src/generate.rs");
 
     let mut policies: Vec<(String, PolicyFile)> = Vec::new();
-    let mut entries: Vec<_> = std::fs::read_dir(golden)
-        .expect("golden dir")
-        .map(|e| e.expect("entry").path())
-        .collect();
+    let mut entries: Vec<_> =
+        std::fs::read_dir(golden).expect("golden dir").map(|e| e.expect("entry").path()).collect();
     entries.sort();
-    for path in entries
-        .into_iter()
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-    {
+    for path in entries.into_iter().filter(|p| p.extension().is_some_and(|e| e == "json")) {
         let text = std::fs::read_to_string(&path).expect("read golden policy");
-        let policy =
-            PolicyFile::from_json(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        policies.push((
-            format!(
-                "golden/{}",
-                path.file_stem().expect("stem").to_string_lossy()
-            ),
-            policy,
-        ));
+        let policy = PolicyFile::from_json(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        policies.push((format!("golden/{}", path.file_stem().expect("stem").to_string_lossy()), policy));
     }
-    for (k, policy) in generate::fixed_policies(RANDOM_POLICIES)
-        .into_iter()
-        .enumerate()
-    {
+    for (k, policy) in generate::fixed_policies(RANDOM_POLICIES).into_iter().enumerate() {
         policies.push((format!("random/{k}"), policy));
     }
 
@@ -54,19 +39,13 @@ fn main() {
         // runtime's encoder does (tests/generated_code.rs checks that they agree).
         let mut act = Vec::new();
         for float in [FloatType::F32, FloatType::F64] {
-            let options = RustOptions {
-                name: Name::new("policy").expect("name"),
-                float,
-                runtime_path: "::dsp_runtime".into(),
-            };
+            let options =
+                RustOptions { name: Name::new("policy").expect("name"), float, runtime_path: "::dsp_runtime".into() };
             let f = float.name();
             match emit_rust(policy, &options) {
                 Ok(rust) => {
-                    writeln!(code, "#[allow(dead_code)]\npub mod p{k}_{f} {{\n{rust}}}")
-                        .expect("write");
-                    act.push(format!(
-                        "Some(|o| p{k}_{f}::policy_act(o.try_into().expect(\"size\")).to_vec())"
-                    ));
+                    writeln!(code, "#[allow(dead_code)]\npub mod p{k}_{f} {{\n{rust}}}").expect("write");
+                    act.push(format!("Some(|o| p{k}_{f}::policy_act(o.try_into().expect(\"size\")).to_vec())"));
                 }
                 Err(_) => act.push("None".to_string()),
             }
@@ -82,6 +61,5 @@ fn main() {
     }
     table.push_str("];\n");
     code.push_str(&table);
-    std::fs::write(Path::new(&out_dir).join("generated_policies.rs"), code)
-        .expect("write generated code");
+    std::fs::write(Path::new(&out_dir).join("generated_policies.rs"), code).expect("write generated code");
 }

@@ -17,61 +17,17 @@ const UNIT: (f64, f64) = (-1.0, 1.0);
 /// Every built-in environment, by its reference id. The Bullet environments' sizes include the
 /// time feature, which is on by default for them.
 pub const BUILT_IN: &[EnvInterface] = &[
-    EnvInterface {
-        id: "CartPoleContinuous-v0",
-        observation_size: 4,
-        action_bounds: &[UNIT],
-    },
-    EnvInterface {
-        id: "MountainCarContinuous-v0",
-        observation_size: 2,
-        action_bounds: &[UNIT],
-    },
-    EnvInterface {
-        id: "Pendulum-v0",
-        observation_size: 3,
-        action_bounds: &[(-2.0, 2.0)],
-    },
-    EnvInterface {
-        id: "Pendulum-v1",
-        observation_size: 3,
-        action_bounds: &[(-2.0, 2.0)],
-    },
-    EnvInterface {
-        id: "LunarLanderContinuous-v2",
-        observation_size: 8,
-        action_bounds: &[UNIT, UNIT],
-    },
-    EnvInterface {
-        id: "LunarLanderContinuous-v3",
-        observation_size: 8,
-        action_bounds: &[UNIT, UNIT],
-    },
-    EnvInterface {
-        id: "BipedalWalker-v2",
-        observation_size: 24,
-        action_bounds: &[UNIT, UNIT, UNIT, UNIT],
-    },
-    EnvInterface {
-        id: "BipedalWalker-v3",
-        observation_size: 24,
-        action_bounds: &[UNIT, UNIT, UNIT, UNIT],
-    },
-    EnvInterface {
-        id: "InvertedPendulumSwingupBulletEnv-v0",
-        observation_size: 6,
-        action_bounds: &[UNIT],
-    },
-    EnvInterface {
-        id: "InvertedDoublePendulumBulletEnv-v0",
-        observation_size: 10,
-        action_bounds: &[UNIT],
-    },
-    EnvInterface {
-        id: "HopperBulletEnv-v0",
-        observation_size: 16,
-        action_bounds: &[UNIT, UNIT, UNIT],
-    },
+    EnvInterface { id: "CartPoleContinuous-v0", observation_size: 4, action_bounds: &[UNIT] },
+    EnvInterface { id: "MountainCarContinuous-v0", observation_size: 2, action_bounds: &[UNIT] },
+    EnvInterface { id: "Pendulum-v0", observation_size: 3, action_bounds: &[(-2.0, 2.0)] },
+    EnvInterface { id: "Pendulum-v1", observation_size: 3, action_bounds: &[(-2.0, 2.0)] },
+    EnvInterface { id: "LunarLanderContinuous-v2", observation_size: 8, action_bounds: &[UNIT, UNIT] },
+    EnvInterface { id: "LunarLanderContinuous-v3", observation_size: 8, action_bounds: &[UNIT, UNIT] },
+    EnvInterface { id: "BipedalWalker-v2", observation_size: 24, action_bounds: &[UNIT, UNIT, UNIT, UNIT] },
+    EnvInterface { id: "BipedalWalker-v3", observation_size: 24, action_bounds: &[UNIT, UNIT, UNIT, UNIT] },
+    EnvInterface { id: "InvertedPendulumSwingupBulletEnv-v0", observation_size: 6, action_bounds: &[UNIT] },
+    EnvInterface { id: "InvertedDoublePendulumBulletEnv-v0", observation_size: 10, action_bounds: &[UNIT] },
+    EnvInterface { id: "HopperBulletEnv-v0", observation_size: 16, action_bounds: &[UNIT, UNIT, UNIT] },
 ];
 
 /// The interface of a built-in environment. Accepts a reference-stack qualifier

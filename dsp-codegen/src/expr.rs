@@ -31,14 +31,10 @@ pub struct ConstPool {
 impl ConstPool {
     /// The slot of `value`, adding it if new.
     pub fn intern(&mut self, value: f64) -> u16 {
-        let index = self
-            .values
-            .iter()
-            .position(|v| v.to_bits() == value.to_bits())
-            .unwrap_or_else(|| {
-                self.values.push(value);
-                self.values.len() - 1
-            });
+        let index = self.values.iter().position(|v| v.to_bits() == value.to_bits()).unwrap_or_else(|| {
+            self.values.push(value);
+            self.values.len() - 1
+        });
         index as u16
     }
 
@@ -78,10 +74,7 @@ impl Expr {
         if n_inputs > 255 {
             return Err(ExprError::TooManyInputs);
         }
-        if let Some(position) = terms
-            .iter()
-            .position(|t| matches!(t, Term::Const(c) if !c.is_finite()))
-        {
+        if let Some(position) = terms.iter().position(|t| matches!(t, Term::Const(c) if !c.is_finite())) {
             return Err(ExprError::NonFiniteConst { position });
         }
         let mut pool = ConstPool::default();
@@ -107,26 +100,17 @@ impl Expr {
     pub fn stack_depth(&self) -> usize {
         let mut pool = ConstPool::default();
         let tokens = self.to_tokens(&mut pool);
-        check_program(&tokens, self.n_inputs, pool.values().len())
-            .map(|s| s.stack_depth)
-            .unwrap_or(0)
+        check_program(&tokens, self.n_inputs, pool.values().len()).map(|s| s.stack_depth).unwrap_or(0)
     }
 
     /// Number of operators.
     pub fn op_count(&self) -> usize {
-        self.terms
-            .iter()
-            .filter(|t| matches!(t, Term::Op(_)))
-            .count()
+        self.terms.iter().filter(|t| matches!(t, Term::Op(_))).count()
     }
 
     /// The ops used, each once, in op-table order.
     pub fn ops(&self) -> Vec<Op> {
-        let mut ops: Vec<Op> = Op::ALL
-            .iter()
-            .copied()
-            .filter(|op| self.terms.contains(&Term::Op(*op)))
-            .collect();
+        let mut ops: Vec<Op> = Op::ALL.iter().copied().filter(|op| self.terms.contains(&Term::Op(*op))).collect();
         ops.dedup();
         ops
     }
@@ -139,9 +123,7 @@ impl Expr {
     /// Whether any op is computed by a math library function (`sin cos exp log tanh`), where C
     /// linked against a platform libm can differ from the runtime by an ulp.
     pub fn uses_transcendental(&self) -> bool {
-        self.terms
-            .iter()
-            .any(|t| matches!(t, Term::Op(op) if is_transcendental(*op)))
+        self.terms.iter().any(|t| matches!(t, Term::Op(op) if is_transcendental(*op)))
     }
 }
 
@@ -195,8 +177,6 @@ pub fn parse_term(text: &str) -> Option<Term> {
     }
     let value: f64 = text.parse().ok()?;
     // Rust also reads "inf" and "NaN"; a constant must be a finite number written as digits.
-    let numeric = text
-        .bytes()
-        .all(|b| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'+' | b'-'));
+    let numeric = text.bytes().all(|b| b.is_ascii_digit() || matches!(b, b'.' | b'e' | b'E' | b'+' | b'-'));
     (numeric && value.is_finite()).then_some(Term::Const(value))
 }

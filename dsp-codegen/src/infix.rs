@@ -42,11 +42,7 @@ enum Node {
 /// Parses infix text into an expression over `n_inputs` inputs.
 pub fn parse(text: &str, n_inputs: usize) -> Result<Expr, InfixError> {
     let chars: Vec<char> = text.chars().collect();
-    let mut parser = Parser {
-        chars: &chars,
-        at: 0,
-        n_inputs,
-    };
+    let mut parser = Parser { chars: &chars, at: 0, n_inputs };
     parser.skip_space();
     if parser.at == chars.len() {
         return Err(parser.error("empty expression"));
@@ -58,10 +54,7 @@ pub fn parse(text: &str, n_inputs: usize) -> Result<Expr, InfixError> {
     }
     let mut terms = Vec::new();
     flatten(node, &mut terms);
-    Expr::new(terms, n_inputs).map_err(|e| InfixError {
-        position: 0,
-        message: e.to_string(),
-    })
+    Expr::new(terms, n_inputs).map_err(|e| InfixError { position: 0, message: e.to_string() })
 }
 
 fn flatten(node: Node, out: &mut Vec<Term>) {
@@ -84,10 +77,7 @@ struct Parser<'c> {
 
 impl Parser<'_> {
     fn error(&self, message: &str) -> InfixError {
-        InfixError {
-            position: self.at,
-            message: message.to_string(),
-        }
+        InfixError { position: self.at, message: message.to_string() }
     }
 
     fn peek(&self) -> Option<char> {
@@ -111,13 +101,9 @@ impl Parser<'_> {
             let Some(c) = self.peek() else {
                 return Ok(left);
             };
-            let Some(op) = Op::ALL.iter().copied().find(|op| {
-                op.notation()
-                    == Notation::Infix {
-                        symbol: c,
-                        precedence,
-                    }
-            }) else {
+            let Some(op) =
+                Op::ALL.iter().copied().find(|op| op.notation() == Notation::Infix { symbol: c, precedence })
+            else {
                 return Ok(left);
             };
             self.at += 1;
@@ -207,36 +193,21 @@ impl Parser<'_> {
         let text: String = self.chars[start..self.at].iter().collect();
         match text.parse::<f64>() {
             Ok(value) if value.is_finite() => Ok(Node::Leaf(Term::Const(value))),
-            Ok(_) => Err(InfixError {
-                position: start,
-                message: format!("{text} is not a finite number"),
-            }),
-            Err(_) => Err(InfixError {
-                position: start,
-                message: format!("{text:?} is not a number"),
-            }),
+            Ok(_) => Err(InfixError { position: start, message: format!("{text} is not a finite number") }),
+            Err(_) => Err(InfixError { position: start, message: format!("{text:?} is not a number") }),
         }
     }
 
     fn name(&mut self) -> Result<Node, InfixError> {
         let start = self.at;
-        while self
-            .peek()
-            .is_some_and(|c| c.is_ascii_alphanumeric() || c == '_')
-        {
+        while self.peek().is_some_and(|c| c.is_ascii_alphanumeric() || c == '_') {
             self.at += 1;
         }
         let name: String = self.chars[start..self.at].iter().collect();
-        if let Some(index) = name
-            .strip_prefix('s')
-            .filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
-        {
+        if let Some(index) = name.strip_prefix('s').filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit())) {
             let k: usize = index.parse().unwrap_or(0);
             if k == 0 || index.starts_with('0') {
-                return Err(InfixError {
-                    position: start,
-                    message: format!("{name}: inputs are s1, s2, ..."),
-                });
+                return Err(InfixError { position: start, message: format!("{name}: inputs are s1, s2, ...") });
             }
             if k > self.n_inputs {
                 return Err(InfixError {
@@ -247,10 +218,8 @@ impl Parser<'_> {
             return Ok(Node::Leaf(Term::Input((k - 1) as u8)));
         }
         // Every op can be called by name (`add(s1, s2)`, `neg(s1)`), not only the functions.
-        let op = Op::from_name(&name).ok_or_else(|| InfixError {
-            position: start,
-            message: format!("unknown function {name:?}"),
-        })?;
+        let op = Op::from_name(&name)
+            .ok_or_else(|| InfixError { position: start, message: format!("unknown function {name:?}") })?;
         self.skip_space();
         if self.peek() != Some('(') {
             return Err(self.error(&format!("expected '(' after {name}")));
@@ -297,11 +266,7 @@ fn print_node(terms: &[Term], at: &mut usize, out: &mut String) -> Binding {
         }
         Term::Const(c) => {
             out.push_str(&number_text(c));
-            if c.is_sign_negative() {
-                Binding::Unary
-            } else {
-                Binding::Atom
-            }
+            if c.is_sign_negative() { Binding::Unary } else { Binding::Atom }
         }
         Term::Op(op) => match op.notation() {
             Notation::Call => {
@@ -332,11 +297,7 @@ fn print_node(terms: &[Term], at: &mut usize, out: &mut String) -> Binding {
                 Binding::Unary
             }
             Notation::Infix { symbol, precedence } => {
-                let level = if precedence == 1 {
-                    Binding::Sum
-                } else {
-                    Binding::Product
-                };
+                let level = if precedence == 1 { Binding::Sum } else { Binding::Product };
                 let mut left = String::new();
                 let left_binding = print_node(terms, at, &mut left);
                 let mut right = String::new();

@@ -9,19 +9,10 @@ use clap::{Parser, ValueEnum};
 use dsp_codegen::{COptions, FloatType, Name, PolicyFile, RustOptions, emit_c, emit_rust, report};
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "dsp-codegen",
-    version,
-    about = "Compile a dsp policy.json into C, Rust or bytecode"
-)]
+#[command(name = "dsp-codegen", version, about = "Compile a dsp policy.json into C, Rust or bytecode")]
 struct Cli {
     /// What to generate.
-    #[arg(
-        long,
-        value_enum,
-        required_unless_present = "report",
-        conflicts_with = "report"
-    )]
+    #[arg(long, value_enum, required_unless_present = "report", conflicts_with = "report")]
     emit: Option<Emit>,
     /// Print ops per action, stack depth, RAM, bytecode size and checksum instead.
     #[arg(long)]
@@ -65,10 +56,7 @@ fn main() -> ExitCode {
         Err(e) => {
             let text = e.to_string();
             let first = text.lines().next().unwrap_or("invalid arguments");
-            eprintln!(
-                "dsp-codegen: {} (see --help)",
-                first.trim_start_matches("error: ")
-            );
+            eprintln!("dsp-codegen: {} (see --help)", first.trim_start_matches("error: "));
             return ExitCode::from(2);
         }
     };
@@ -100,60 +88,31 @@ fn run(cli: &Cli) -> Result<(), String> {
     }
     match cli.emit {
         Some(Emit::C) => {
-            let files = emit_c(
-                &policy,
-                &COptions {
-                    name,
-                    float,
-                    single_header: cli.single_header,
-                },
-            )
-            .map_err(|e| format!("{shown}: {e}"))?;
-            let (header_path, source_path) = c_paths(
-                cli.output.as_deref(),
-                &files.header_name,
-                &files.source_name,
-            )?;
+            let files = emit_c(&policy, &COptions { name, float, single_header: cli.single_header })
+                .map_err(|e| format!("{shown}: {e}"))?;
+            let (header_path, source_path) = c_paths(cli.output.as_deref(), &files.header_name, &files.source_name)?;
             write_output(&header_path, files.header.as_bytes())?;
             if let Some(source) = &files.source {
                 write_output(&source_path, source.as_bytes())?;
-                eprintln!(
-                    "wrote {} and {}",
-                    header_path.display(),
-                    source_path.display()
-                );
+                eprintln!("wrote {} and {}", header_path.display(), source_path.display());
             } else {
                 eprintln!("wrote {}", header_path.display());
             }
         }
         Some(Emit::Rust) => {
-            let code = emit_rust(
-                &policy,
-                &RustOptions {
-                    name: name.clone(),
-                    float,
-                    ..RustOptions::default()
-                },
-            )
-            .map_err(|e| format!("{shown}: {e}"))?;
-            let path = cli
-                .output
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(format!("{}.rs", name.as_str())));
+            let code = emit_rust(&policy, &RustOptions { name: name.clone(), float, ..RustOptions::default() })
+                .map_err(|e| format!("{shown}: {e}"))?;
+            let path = cli.output.clone().unwrap_or_else(|| PathBuf::from(format!("{}.rs", name.as_str())));
             write_output(&path, code.as_bytes())?;
         }
         Some(Emit::Bytecode) => {
-            dsp_codegen::check_representable(&policy, float)
-                .map_err(|e| format!("{shown}: {e}"))?;
+            dsp_codegen::check_representable(&policy, float).map_err(|e| format!("{shown}: {e}"))?;
             let bytes = match float {
                 FloatType::F32 => policy.to_bytecode::<f32>(),
                 FloatType::F64 => policy.to_bytecode::<f64>(),
             }
             .map_err(|e| format!("{shown}: {e}"))?;
-            let path = cli
-                .output
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(format!("{}.dspb", name.as_str())));
+            let path = cli.output.clone().unwrap_or_else(|| PathBuf::from(format!("{}.dspb", name.as_str())));
             write_output(&path, &bytes)?;
         }
         None => return Err("nothing to do: give --emit or --report".into()),
@@ -162,11 +121,7 @@ fn run(cli: &Cli) -> Result<(), String> {
 }
 
 /// The header and source paths for C output.
-fn c_paths(
-    output: Option<&Path>,
-    header: &str,
-    source: &str,
-) -> Result<(PathBuf, PathBuf), String> {
+fn c_paths(output: Option<&Path>, header: &str, source: &str) -> Result<(PathBuf, PathBuf), String> {
     match output {
         None => Ok((PathBuf::from(header), PathBuf::from(source))),
         Some(p) if p == Path::new("-") => {
@@ -187,10 +142,7 @@ fn c_paths(
 fn write_output(path: &Path, bytes: &[u8]) -> Result<(), String> {
     if path == Path::new("-") {
         let mut out = std::io::stdout().lock();
-        return out
-            .write_all(bytes)
-            .and_then(|()| out.flush())
-            .map_err(|e| format!("stdout: {e}"));
+        return out.write_all(bytes).and_then(|()| out.flush()).map_err(|e| format!("stdout: {e}"));
     }
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,

@@ -84,10 +84,7 @@ impl std::fmt::Display for PolicyError {
 impl std::error::Error for PolicyError {}
 
 fn at(path: impl Into<String>, message: impl Into<String>) -> PolicyError {
-    PolicyError {
-        path: path.into(),
-        message: message.into(),
-    }
+    PolicyError { path: path.into(), message: message.into() }
 }
 
 // The document as it is on disk. Everything but `actions` may be left out by a person writing
@@ -143,22 +140,12 @@ impl PolicyFile {
             if e.n_inputs() != observation_size {
                 return Err(at(
                     format!("actions[{i}]"),
-                    format!(
-                        "written over {} inputs, the observation has {observation_size}",
-                        e.n_inputs()
-                    ),
+                    format!("written over {} inputs, the observation has {observation_size}", e.n_inputs()),
                 ));
             }
         }
         let library = derived_library(&actions);
-        Ok(PolicyFile {
-            env,
-            observation_size,
-            action_bounds,
-            library,
-            actions,
-            provenance: None,
-        })
+        Ok(PolicyFile { env, observation_size, action_bounds, library, actions, provenance: None })
     }
 
     /// Reads and validates a policy.json document.
@@ -167,14 +154,7 @@ impl PolicyFile {
         let doc: Document = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner();
-            at(
-                if path.is_empty() || path == "?" {
-                    ".".to_string()
-                } else {
-                    path
-                },
-                inner.to_string(),
-            )
+            at(if path.is_empty() || path == "?" { ".".to_string() } else { path }, inner.to_string())
         })?;
         de.end().map_err(|e| at(".", e.to_string()))?;
         Self::from_document(doc)
@@ -183,10 +163,7 @@ impl PolicyFile {
     fn from_document(doc: Document) -> Result<PolicyFile, PolicyError> {
         if let Some(format) = &doc.format {
             if format != FORMAT {
-                return Err(at(
-                    "format",
-                    format!("unsupported format {format:?}; this dsp reads {FORMAT:?}"),
-                ));
+                return Err(at("format", format!("unsupported format {format:?}; this dsp reads {FORMAT:?}")));
             }
         }
         let known = match &doc.env {
@@ -195,10 +172,7 @@ impl PolicyFile {
         };
         let observation_size = match (doc.observation_size, known) {
             (Some(n), Some(k)) if n != k.observation_size => {
-                return Err(at(
-                    "observation_size",
-                    format!("{n}, but {} has {}", k.id, k.observation_size),
-                ));
+                return Err(at("observation_size", format!("{n}, but {} has {}", k.id, k.observation_size)));
             }
             (Some(n), _) => n,
             (None, Some(k)) => k.observation_size,
@@ -207,10 +181,7 @@ impl PolicyFile {
                     "observation_size",
                     match &doc.env {
                         Some(id) => format!("missing, and {id:?} is not a built-in environment"),
-                        None => {
-                            "missing: give `env` (a built-in environment) or `observation_size`"
-                                .into()
-                        }
+                        None => "missing: give `env` (a built-in environment) or `observation_size`".into(),
                     },
                 ));
             }
@@ -219,18 +190,12 @@ impl PolicyFile {
             (Some(b), _) => b.iter().map(|&[lo, hi]| (lo, hi)).collect(),
             (None, Some(k)) => k.action_bounds.to_vec(),
             (None, None) => {
-                return Err(at(
-                    "action_bounds",
-                    "missing: give `env` (a built-in environment) or `action_bounds`",
-                ));
+                return Err(at("action_bounds", "missing: give `env` (a built-in environment) or `action_bounds`"));
             }
         };
         if let Some(n) = doc.action_size {
             if n != action_bounds.len() {
-                return Err(at(
-                    "action_size",
-                    format!("{n}, but there are {} action bounds", action_bounds.len()),
-                ));
+                return Err(at("action_size", format!("{n}, but there are {} action bounds", action_bounds.len())));
             }
         }
         check_shape(observation_size, &action_bounds, doc.actions.len())?;
@@ -247,14 +212,7 @@ impl PolicyFile {
             }
             None => derived_library(&actions),
         };
-        Ok(PolicyFile {
-            env: doc.env,
-            observation_size,
-            action_bounds,
-            library,
-            actions,
-            provenance: doc.provenance,
-        })
+        Ok(PolicyFile { env: doc.env, observation_size, action_bounds, library, actions, provenance: doc.provenance })
     }
 
     /// The complete document, deterministic: fixed key order, shortest round-trip numbers.
@@ -264,23 +222,13 @@ impl PolicyFile {
             env: self.env.clone(),
             observation_size: Some(self.observation_size),
             action_size: Some(self.action_bounds.len()),
-            action_bounds: Some(
-                self.action_bounds
-                    .iter()
-                    .map(|&(lo, hi)| [lo, hi])
-                    .collect(),
-            ),
+            action_bounds: Some(self.action_bounds.iter().map(|&(lo, hi)| [lo, hi]).collect()),
             library: Some(self.library.clone()),
             actions: self
                 .actions
                 .iter()
                 .map(|e| ActionDocument {
-                    prefix: Some(
-                        e.prefix_strings()
-                            .into_iter()
-                            .map(PrefixToken::Text)
-                            .collect(),
-                    ),
+                    prefix: Some(e.prefix_strings().into_iter().map(PrefixToken::Text).collect()),
                     infix: Some(infix::print(e)),
                 })
                 .collect(),
@@ -301,11 +249,7 @@ impl PolicyFile {
     /// The runtime's view: tokens with a shared constant pool, for encoding.
     pub fn runtime_parts(&self) -> RuntimeParts {
         let mut pool = ConstPool::default();
-        let programs = self
-            .actions
-            .iter()
-            .map(|e| e.to_tokens(&mut pool))
-            .collect();
+        let programs = self.actions.iter().map(|e| e.to_tokens(&mut pool)).collect();
         RuntimeParts {
             programs,
             consts: pool.values().to_vec(),
@@ -332,36 +276,19 @@ pub struct RuntimeParts {
 impl RuntimeParts {
     /// Encodes in precision `T` (constants and bounds rounded to nearest, docs/semantics.md).
     pub fn encode<T: Precision>(&self) -> Result<Vec<u8>, dsp_runtime::EncodeError> {
-        let bounds: Vec<(T, T)> = self
-            .bounds
-            .iter()
-            .map(|&(lo, hi)| (T::from_f64(lo), T::from_f64(hi)))
-            .collect();
+        let bounds: Vec<(T, T)> = self.bounds.iter().map(|&(lo, hi)| (T::from_f64(lo), T::from_f64(hi))).collect();
         let consts: Vec<T> = self.consts.iter().map(|&c| T::from_f64(c)).collect();
-        let programs: Vec<&[dsp_runtime::Token]> =
-            self.programs.iter().map(Vec::as_slice).collect();
-        let parts = PolicyParts {
-            n_inputs: self.n_inputs,
-            bounds: &bounds,
-            consts: &consts,
-            programs: &programs,
-        };
+        let programs: Vec<&[dsp_runtime::Token]> = self.programs.iter().map(Vec::as_slice).collect();
+        let parts = PolicyParts { n_inputs: self.n_inputs, bounds: &bounds, consts: &consts, programs: &programs };
         let mut bytes = vec![0; parts.encoded_len()?];
         parts.encode(&mut bytes)?;
         Ok(bytes)
     }
 }
 
-fn check_shape(
-    observation_size: usize,
-    action_bounds: &[(f64, f64)],
-    actions: usize,
-) -> Result<(), PolicyError> {
+fn check_shape(observation_size: usize, action_bounds: &[(f64, f64)], actions: usize) -> Result<(), PolicyError> {
     if observation_size == 0 || observation_size > 255 {
-        return Err(at(
-            "observation_size",
-            format!("{observation_size}: must be 1 to 255"),
-        ));
+        return Err(at("observation_size", format!("{observation_size}: must be 1 to 255")));
     }
     for (i, &(lo, hi)) in action_bounds.iter().enumerate() {
         if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
@@ -372,22 +299,10 @@ fn check_shape(
         }
     }
     if actions != action_bounds.len() {
-        return Err(at(
-            "actions",
-            format!(
-                "{actions} expressions for {} action dimensions",
-                action_bounds.len()
-            ),
-        ));
+        return Err(at("actions", format!("{actions} expressions for {} action dimensions", action_bounds.len())));
     }
     if action_bounds.is_empty() || action_bounds.len() > 255 {
-        return Err(at(
-            "actions",
-            format!(
-                "{} action dimensions: a policy has 1 to 255",
-                action_bounds.len()
-            ),
-        ));
+        return Err(at("actions", format!("{} action dimensions: a policy has 1 to 255", action_bounds.len())));
     }
     Ok(())
 }
@@ -398,20 +313,13 @@ fn parse_action(action: &ActionDocument, i: usize, n_inputs: usize) -> Result<Ex
         None => None,
     };
     let from_infix = match &action.infix {
-        Some(text) => Some(
-            infix::parse(text, n_inputs)
-                .map_err(|e| at(format!("actions[{i}].infix"), e.to_string()))?,
-        ),
+        Some(text) => Some(infix::parse(text, n_inputs).map_err(|e| at(format!("actions[{i}].infix"), e.to_string()))?),
         None => None,
     };
     match (from_prefix, from_infix) {
         (Some(p), Some(f)) if p != f => Err(at(
             format!("actions[{i}]"),
-            format!(
-                "prefix and infix differ: prefix reads {:?}, infix reads {:?}",
-                infix::print(&p),
-                infix::print(&f)
-            ),
+            format!("prefix and infix differ: prefix reads {:?}, infix reads {:?}", infix::print(&p), infix::print(&f)),
         )),
         (Some(p), _) => Ok(p),
         (None, Some(f)) => Ok(f),
@@ -426,18 +334,17 @@ fn parse_prefix(tokens: &[PrefixToken], i: usize, n_inputs: usize) -> Result<Exp
         let term = match token {
             PrefixToken::Number(x) => Term::Const(*x),
             PrefixToken::Text(text) => parse_term(text).ok_or_else(|| {
-                at(path(), format!("{text:?} is not a token (an op name like \"mul\", an input like \"s1\", or a finite number)"))
+                at(
+                    path(),
+                    format!(
+                        "{text:?} is not a token (an op name like \"mul\", an input like \"s1\", or a finite number)"
+                    ),
+                )
             })?,
         };
         if let Term::Input(s) = term {
             if usize::from(s) >= n_inputs {
-                return Err(at(
-                    path(),
-                    format!(
-                        "s{}: the observation has {n_inputs} values",
-                        u16::from(s) + 1
-                    ),
-                ));
+                return Err(at(path(), format!("s{}: the observation has {n_inputs} values", u16::from(s) + 1)));
             }
         }
         terms.push(term);
@@ -452,15 +359,7 @@ fn derived_library(actions: &[Expr]) -> Vec<String> {
     let mut names: Vec<String> = ops.iter().map(|op| op.name().to_string()).collect();
     let mut consts: Vec<f64> = actions
         .iter()
-        .flat_map(|e| {
-            e.terms().iter().filter_map(|t| {
-                if let Term::Const(c) = t {
-                    Some(*c)
-                } else {
-                    None
-                }
-            })
-        })
+        .flat_map(|e| e.terms().iter().filter_map(|t| if let Term::Const(c) = t { Some(*c) } else { None }))
         .collect();
     consts.sort_by(f64::total_cmp);
     consts.dedup_by(|a, b| a.to_bits() == b.to_bits());
@@ -472,19 +371,13 @@ fn check_library(library: &[String], actions: &[Expr]) -> Result<(), PolicyError
     for (k, name) in library.iter().enumerate() {
         let term = parse_term(name).filter(|t| !matches!(t, Term::Input(_)));
         if term.is_none() && name != "const" {
-            return Err(at(
-                format!("library[{k}]"),
-                format!("{name:?} is not an op name or a number"),
-            ));
+            return Err(at(format!("library[{k}]"), format!("{name:?} is not an op name or a number")));
         }
     }
     for (i, expr) in actions.iter().enumerate() {
         for op in expr.ops() {
             if !library.iter().any(|name| name == op.name()) {
-                return Err(at(
-                    format!("actions[{i}]"),
-                    format!("uses {op}, which is not in the library"),
-                ));
+                return Err(at(format!("actions[{i}]"), format!("uses {op}, which is not in the library")));
             }
         }
     }
@@ -497,9 +390,9 @@ fn write_pretty(value: &Value, indent: usize, out: &mut String) {
     let pad = |n: usize| "  ".repeat(n);
     let scalar = |v: &Value| !matches!(v, Value::Array(_) | Value::Object(_));
     let flat = |v: &Value| match v {
-        Value::Array(items) => items
-            .iter()
-            .all(|i| scalar(i) || matches!(i, Value::Array(inner) if inner.iter().all(scalar))),
+        Value::Array(items) => {
+            items.iter().all(|i| scalar(i) || matches!(i, Value::Array(inner) if inner.iter().all(scalar)))
+        }
         _ => true,
     };
     match value {

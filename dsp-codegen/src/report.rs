@@ -61,26 +61,13 @@ pub fn report(policy: &PolicyFile, float: FloatType) -> Result<Report, ReportErr
             ops: e
                 .ops()
                 .into_iter()
-                .map(|op| {
-                    (
-                        op,
-                        e.terms()
-                            .iter()
-                            .filter(|t| **t == crate::expr::Term::Op(op))
-                            .count(),
-                    )
-                })
+                .map(|op| (op, e.terms().iter().filter(|t| **t == crate::expr::Term::Op(op)).count()))
                 .collect(),
             stack_depth: e.stack_depth(),
         })
         .collect();
-    let generated_ram_bytes = policy
-        .actions
-        .iter()
-        .map(|e| straight_line(e).max_live)
-        .max()
-        .unwrap_or(0)
-        * float.bytes();
+    let generated_ram_bytes =
+        policy.actions.iter().map(|e| straight_line(e).max_live).max().unwrap_or(0) * float.bytes();
     Ok(Report {
         env: policy.env.clone(),
         float,
@@ -94,19 +81,10 @@ pub fn report(policy: &PolicyFile, float: FloatType) -> Result<Report, ReportErr
     })
 }
 
-fn figures<T: dsp_runtime::Precision>(
-    policy: &PolicyFile,
-) -> Result<(usize, u32, usize, usize), ReportError> {
-    let bytes = policy
-        .to_bytecode::<T>()
-        .map_err(|e| ReportError(e.to_string()))?;
+fn figures<T: dsp_runtime::Precision>(policy: &PolicyFile) -> Result<(usize, u32, usize, usize), ReportError> {
+    let bytes = policy.to_bytecode::<T>().map_err(|e| ReportError(e.to_string()))?;
     let decoded = Policy::<T>::decode(&bytes).map_err(|e| ReportError(format!("internal: {e}")))?;
-    Ok((
-        bytes.len(),
-        decoded.checksum(),
-        decoded.stack_depth(),
-        decoded.eval_ram_bytes(),
-    ))
+    Ok((bytes.len(), decoded.checksum(), decoded.stack_depth(), decoded.eval_ram_bytes()))
 }
 
 impl std::fmt::Display for Report {
@@ -114,10 +92,7 @@ impl std::fmt::Display for Report {
         writeln!(
             f,
             "policy{}: {} inputs, {} action(s), {}",
-            self.env
-                .as_ref()
-                .map(|e| format!(" for {e}"))
-                .unwrap_or_default(),
+            self.env.as_ref().map(|e| format!(" for {e}")).unwrap_or_default(),
             self.observation_size,
             self.actions.len(),
             self.float.name()
@@ -136,21 +111,9 @@ impl std::fmt::Display for Report {
             )?;
         }
         writeln!(f, "  max stack depth       {}", self.stack_depth)?;
-        writeln!(
-            f,
-            "  RAM per evaluation    {} bytes (bytecode interpreter scratch)",
-            self.ram_bytes
-        )?;
-        writeln!(
-            f,
-            "  RAM, generated code   {} bytes of temporaries at most",
-            self.generated_ram_bytes
-        )?;
+        writeln!(f, "  RAM per evaluation    {} bytes (bytecode interpreter scratch)", self.ram_bytes)?;
+        writeln!(f, "  RAM, generated code   {} bytes of temporaries at most", self.generated_ram_bytes)?;
         writeln!(f, "  bytecode size         {} bytes", self.bytecode_bytes)?;
-        write!(
-            f,
-            "  checksum              {:#010x} (CRC-32)",
-            self.checksum
-        )
+        write!(f, "  checksum              {:#010x} (CRC-32)", self.checksum)
     }
 }

@@ -5,11 +5,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn codegen(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dsp-codegen"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_dsp-codegen")).args(args).current_dir(dir).output().unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -27,10 +23,8 @@ fn policy_dir() -> tempfile::TempDir {
 }
 
 fn files_in(dir: &Path) -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
+    let mut names: Vec<String> =
+        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     names.sort();
     names
 }
@@ -41,74 +35,15 @@ fn emits_each_kind() {
     let d = dir.path();
     assert!(codegen(&["--emit", "c", "p.json"], d).status.success());
     // The output directory must exist: nothing is created behind the user's back.
-    assert!(
-        !codegen(
-            &[
-                "--emit",
-                "c",
-                "--name",
-                "cart",
-                "-o",
-                "out/cart.c",
-                "p.json"
-            ],
-            d
-        )
-        .status
-        .success()
-    );
+    assert!(!codegen(&["--emit", "c", "--name", "cart", "-o", "out/cart.c", "p.json"], d).status.success());
     std::fs::create_dir(d.join("out")).unwrap();
+    assert!(codegen(&["--emit", "c", "--name", "cart", "-o", "out/cart.c", "p.json"], d).status.success());
     assert!(
-        codegen(
-            &[
-                "--emit",
-                "c",
-                "--name",
-                "cart",
-                "-o",
-                "out/cart.c",
-                "p.json"
-            ],
-            d
-        )
-        .status
-        .success()
-    );
-    assert!(
-        codegen(
-            &[
-                "--emit",
-                "c",
-                "--single-header",
-                "--float",
-                "f64",
-                "-o",
-                "one.h",
-                "p.json"
-            ],
-            d
-        )
-        .status
-        .success()
+        codegen(&["--emit", "c", "--single-header", "--float", "f64", "-o", "one.h", "p.json"], d).status.success()
     );
     assert!(codegen(&["--emit", "rust", "p.json"], d).status.success());
-    assert!(
-        codegen(&["--emit", "bytecode", "p.json"], d)
-            .status
-            .success()
-    );
-    assert_eq!(
-        files_in(d),
-        [
-            "one.h",
-            "out",
-            "p.json",
-            "policy.c",
-            "policy.dspb",
-            "policy.h",
-            "policy.rs"
-        ]
-    );
+    assert!(codegen(&["--emit", "bytecode", "p.json"], d).status.success());
+    assert_eq!(files_in(d), ["one.h", "out", "p.json", "policy.c", "policy.dspb", "policy.h", "policy.rs"]);
     assert_eq!(files_in(&d.join("out")), ["cart.c", "cart.h"]);
     assert!(
         std::fs::read_to_string(d.join("out/cart.h"))
@@ -123,10 +58,7 @@ fn emits_each_kind() {
     assert_eq!(std::fs::read(d.join("policy.dspb")).unwrap().len(), 43);
 
     let stdout = codegen(&["--emit", "rust", "-o", "-", "p.json"], d);
-    assert!(
-        String::from_utf8_lossy(&stdout.stdout)
-            .contains("pub fn policy_act(obs: &[f32; 4]) -> [f32; 1]")
-    );
+    assert!(String::from_utf8_lossy(&stdout.stdout).contains("pub fn policy_act(obs: &[f32; 4]) -> [f32; 1]"));
 }
 
 #[test]
@@ -137,34 +69,21 @@ fn report() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("a1 = 10*s3 + s4"), "{text}");
     assert!(text.contains("bytecode size         43 bytes"), "{text}");
-    assert!(
-        text.contains("checksum              0x17289e3d (CRC-32)"),
-        "{text}"
-    );
+    assert!(text.contains("checksum              0x17289e3d (CRC-32)"), "{text}");
 }
 
 #[test]
 fn errors_are_one_line_and_fail() {
     let dir = policy_dir();
     let d = dir.path();
-    std::fs::write(
-        d.join("bad.json"),
-        "{\"env\": \"Pendulum-v0\", \"actions\": [{\"infix\": \"s1 +\"}]}",
-    )
-    .unwrap();
+    std::fs::write(d.join("bad.json"), "{\"env\": \"Pendulum-v0\", \"actions\": [{\"infix\": \"s1 +\"}]}").unwrap();
     let cases: &[(&[&str], &str)] = &[
         (
             &["--emit", "c", "--frobnicate", "p.json"],
             "dsp-codegen: unexpected argument '--frobnicate' found (see --help)\n",
         ),
-        (
-            &["--emit", "java", "p.json"],
-            "dsp-codegen: invalid value 'java' for '--emit <EMIT>' (see --help)\n",
-        ),
-        (
-            &["--emit", "c", "missing.json"],
-            "dsp-codegen: missing.json: No such file or directory (os error 2)\n",
-        ),
+        (&["--emit", "java", "p.json"], "dsp-codegen: invalid value 'java' for '--emit <EMIT>' (see --help)\n"),
+        (&["--emit", "c", "missing.json"], "dsp-codegen: missing.json: No such file or directory (os error 2)\n"),
         (
             &["--emit", "c", "bad.json"],
             "dsp-codegen: bad.json: actions[0].infix: at character 4: expression ends where an operand was expected\n",
@@ -174,10 +93,7 @@ fn errors_are_one_line_and_fail() {
             "dsp-codegen: --name: \"9lives\" is not a valid name: use letters, digits and '_', not starting with a digit\n",
         ),
         (&["--emit", "c", "-o", "no/such/dir/x", "p.json"], ""),
-        (
-            &["p.json"],
-            "dsp-codegen: the following required arguments were not provided: (see --help)\n",
-        ),
+        (&["p.json"], "dsp-codegen: the following required arguments were not provided: (see --help)\n"),
     ];
     for (args, message) in cases {
         let out = codegen(args, d);

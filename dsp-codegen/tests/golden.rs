@@ -17,12 +17,8 @@ fn policies() -> Vec<(String, PolicyFile)> {
         .filter(|p| p.extension().is_some_and(|e| e == "json"))
         .map(|p| {
             let text = std::fs::read_to_string(&p).unwrap();
-            let policy =
-                PolicyFile::from_json(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            (
-                p.file_stem().unwrap().to_string_lossy().into_owned(),
-                policy,
-            )
+            let policy = PolicyFile::from_json(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (p.file_stem().unwrap().to_string_lossy().into_owned(), policy)
         })
         .collect();
     found.sort_by(|a, b| a.0.cmp(&b.0));
@@ -45,46 +41,21 @@ fn outputs(policy: &PolicyFile) -> Vec<(String, String)> {
     let mut files = Vec::new();
     for float in [FloatType::F32, FloatType::F64] {
         let f = float.name();
-        let c = emit_c(
-            policy,
-            &COptions {
-                float,
-                ..COptions::default()
-            },
-        )
-        .unwrap();
+        let c = emit_c(policy, &COptions { float, ..COptions::default() }).unwrap();
         files.push((format!("c_{f}.h"), c.header));
         files.push((format!("c_{f}.c"), c.source.unwrap()));
-        let single = emit_c(
-            policy,
-            &COptions {
-                float,
-                single_header: true,
-                ..COptions::default()
-            },
-        )
-        .unwrap();
+        let single = emit_c(policy, &COptions { float, single_header: true, ..COptions::default() }).unwrap();
         files.push((format!("c_single_{f}.h"), single.header));
         files.push((
             format!("rust_{f}.rs"),
-            emit_rust(
-                policy,
-                &RustOptions {
-                    float,
-                    ..RustOptions::default()
-                },
-            )
-            .unwrap(),
+            emit_rust(policy, &RustOptions { float, ..RustOptions::default() }).unwrap(),
         ));
         let bytes = match float {
             FloatType::F32 => policy.to_bytecode::<f32>().unwrap(),
             FloatType::F64 => policy.to_bytecode::<f64>().unwrap(),
         };
         files.push((format!("bytecode_{f}.hex"), hex_dump(&bytes)));
-        files.push((
-            format!("report_{f}.txt"),
-            format!("{}\n", report(policy, float).unwrap()),
-        ));
+        files.push((format!("report_{f}.txt"), format!("{}\n", report(policy, float).unwrap())));
     }
     files.push(("policy.json".to_string(), policy.to_json()));
     files
@@ -121,10 +92,7 @@ fn output_is_deterministic() {
 
 #[test]
 fn the_every_op_policy_uses_every_op() {
-    let (_, policy) = policies()
-        .into_iter()
-        .find(|(stem, _)| stem == "every_op")
-        .unwrap();
+    let (_, policy) = policies().into_iter().find(|(stem, _)| stem == "every_op").unwrap();
     let used: Vec<Op> = policy.actions.iter().flat_map(|e| e.ops()).collect();
     for op in Op::ALL {
         assert!(
@@ -137,8 +105,7 @@ fn the_every_op_policy_uses_every_op() {
 #[test]
 fn written_policy_json_reads_back_identically() {
     for (stem, policy) in policies() {
-        let again =
-            PolicyFile::from_json(&policy.to_json()).unwrap_or_else(|e| panic!("{stem}: {e}"));
+        let again = PolicyFile::from_json(&policy.to_json()).unwrap_or_else(|e| panic!("{stem}: {e}"));
         assert_eq!(again, policy, "{stem}");
     }
 }

@@ -25,31 +25,12 @@ struct Case {
 
 // Inputs are 0-based in tokens: S(2) is s3.
 const CASES: [Case; 3] = [
-    Case {
-        name: "10*s3 + s4",
-        n_inputs: 4,
-        consts: &[10.0],
-        tokens: &[op(Add), op(Mul), C(0), S(2), S(3)],
-    },
+    Case { name: "10*s3 + s4", n_inputs: 4, consts: &[10.0], tokens: &[op(Add), op(Mul), C(0), S(2), S(3)] },
     Case {
         name: "-2*s2 - (8*s2 + 2*s3)/s1",
         n_inputs: 3,
         consts: &[-2.0, 8.0, 2.0],
-        tokens: &[
-            op(Sub),
-            op(Mul),
-            C(0),
-            S(1),
-            op(Div),
-            op(Add),
-            op(Mul),
-            C(1),
-            S(1),
-            op(Mul),
-            C(2),
-            S(2),
-            S(0),
-        ],
+        tokens: &[op(Sub), op(Mul), C(0), S(1), op(Div), op(Add), op(Mul), C(1), S(1), op(Mul), C(2), S(2), S(0)],
     },
     Case {
         name: "s1 + 5*s4 + s5 + s6 + sin(s2) + sin(s2 + s4 + s5) + 0.19",
@@ -138,12 +119,7 @@ fn bench<T: Float + Precision>(precision: &str) {
     for (k, case) in CASES.iter().enumerate() {
         let consts: Vec<T> = case.consts.iter().map(|&c| T::from_f64(c)).collect();
         let bounds = [(T::from_f64(-1.0), T::from_f64(1.0))];
-        let parts = PolicyParts {
-            n_inputs: case.n_inputs,
-            bounds: &bounds,
-            consts: &consts,
-            programs: &[case.tokens],
-        };
+        let parts = PolicyParts { n_inputs: case.n_inputs, bounds: &bounds, consts: &consts, programs: &[case.tokens] };
         let mut bytes = vec![0u8; parts.encoded_len().expect("valid case")];
         parts.encode(&mut bytes).expect("encodes");
         let policy = Policy::<T>::decode(&bytes).expect("decodes");
@@ -154,16 +130,11 @@ fn bench<T: Float + Precision>(precision: &str) {
         // The two must agree before their speed is compared.
         for o in &obs {
             policy.act(o, &mut action, &mut scratch).expect("sizes");
-            assert_eq!(
-                action[0].to_f64().to_bits(),
-                native(k, o).to_f64().to_bits()
-            );
+            assert_eq!(action[0].to_f64().to_bits(), native(k, o).to_f64().to_bits());
         }
 
         let interpreted = time_ns(|i| {
-            policy
-                .act(black_box(&obs[i]), &mut action, &mut scratch)
-                .expect("sizes");
+            policy.act(black_box(&obs[i]), &mut action, &mut scratch).expect("sizes");
             action[0].to_f64()
         });
         let compiled = time_ns(|i| native(black_box(k), black_box(&obs[i])).to_f64());

@@ -33,38 +33,23 @@ impl fmt::Display for ProgramError {
         match self.kind {
             ProgramErrorKind::Empty => write!(f, "empty program"),
             ProgramErrorKind::TooLong => {
-                write!(
-                    f,
-                    "program longer than {} tokens",
-                    crate::MAX_PROGRAM_TOKENS
-                )
+                write!(f, "program longer than {} tokens", crate::MAX_PROGRAM_TOKENS)
             }
-            ProgramErrorKind::TrailingTokens => write!(
-                f,
-                "token {}: the expression is already complete",
-                self.position
-            ),
-            ProgramErrorKind::Incomplete { missing } => write!(
-                f,
-                "incomplete expression: {missing} operand(s) missing after token {}",
-                self.position
-            ),
-            ProgramErrorKind::InputOutOfRange { index } => write!(
-                f,
-                "token {}: input s{} does not exist",
-                self.position,
-                index + 1
-            ),
-            ProgramErrorKind::ConstOutOfRange { index } => write!(
-                f,
-                "token {}: constant {index} is not in the pool",
-                self.position
-            ),
-            ProgramErrorKind::TooDeep { depth } => write!(
-                f,
-                "evaluation stack depth {depth} exceeds the limit {}",
-                crate::MAX_STACK_DEPTH
-            ),
+            ProgramErrorKind::TrailingTokens => {
+                write!(f, "token {}: the expression is already complete", self.position)
+            }
+            ProgramErrorKind::Incomplete { missing } => {
+                write!(f, "incomplete expression: {missing} operand(s) missing after token {}", self.position)
+            }
+            ProgramErrorKind::InputOutOfRange { index } => {
+                write!(f, "token {}: input s{} does not exist", self.position, index + 1)
+            }
+            ProgramErrorKind::ConstOutOfRange { index } => {
+                write!(f, "token {}: constant {index} is not in the pool", self.position)
+            }
+            ProgramErrorKind::TooDeep { depth } => {
+                write!(f, "evaluation stack depth {depth} exceeds the limit {}", crate::MAX_STACK_DEPTH)
+            }
         }
     }
 }
@@ -106,10 +91,9 @@ impl fmt::Display for EncodeError {
             EncodeError::BoundsCount { bounds, outputs } => {
                 write!(f, "{bounds} action bounds for {outputs} outputs")
             }
-            EncodeError::BadBounds { output } => write!(
-                f,
-                "output {output}: action bounds must be finite with low <= high"
-            ),
+            EncodeError::BadBounds { output } => {
+                write!(f, "output {output}: action bounds must be finite with low <= high")
+            }
             EncodeError::ConstCount { consts } => {
                 write!(f, "{consts} constants: the pool holds at most 65535")
             }
@@ -193,19 +177,15 @@ impl fmt::Display for DecodeError {
             DecodeErrorKind::UnknownPrecision { width } => {
                 write!(f, "unknown precision byte {width}")
             }
-            DecodeErrorKind::PrecisionMismatch { stored, requested } => write!(
-                f,
-                "bytecode is f{} but f{} was requested",
-                u32::from(stored) * 8,
-                u32::from(requested) * 8
-            ),
+            DecodeErrorKind::PrecisionMismatch { stored, requested } => {
+                write!(f, "bytecode is f{} but f{} was requested", u32::from(stored) * 8, u32::from(requested) * 8)
+            }
             DecodeErrorKind::TrailingBytes { declared } => {
                 write!(f, "trailing bytes after the declared length {declared}")
             }
-            DecodeErrorKind::BadChecksum { stored, computed } => write!(
-                f,
-                "checksum mismatch (stored {stored:#010x}, computed {computed:#010x})"
-            ),
+            DecodeErrorKind::BadChecksum { stored, computed } => {
+                write!(f, "checksum mismatch (stored {stored:#010x}, computed {computed:#010x})")
+            }
             DecodeErrorKind::BadCount => write!(f, "count out of range"),
             DecodeErrorKind::BadBounds { output } => {
                 write!(f, "output {output}: bounds not finite with low <= high")
@@ -224,11 +204,7 @@ impl fmt::Display for DecodeError {
                 write!(f, "program leaves {values} values instead of 1")
             }
             DecodeErrorKind::EmptyProgram => write!(f, "empty program"),
-            DecodeErrorKind::ProgramTooLong => write!(
-                f,
-                "program longer than {} tokens",
-                crate::MAX_PROGRAM_TOKENS
-            ),
+            DecodeErrorKind::ProgramTooLong => write!(f, "program longer than {} tokens", crate::MAX_PROGRAM_TOKENS),
             DecodeErrorKind::InputOutOfRange { index } => {
                 write!(f, "input s{} does not exist", index + 1)
             }
@@ -259,10 +235,7 @@ impl fmt::Display for SizeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             SizeError::Inputs { expected, got } => {
-                write!(
-                    f,
-                    "{got} observation values given, the policy reads {expected}"
-                )
+                write!(f, "{got} observation values given, the policy reads {expected}")
             }
             SizeError::Outputs { expected, got } => {
                 write!(f, "{got} action slots given, the policy writes {expected}")

@@ -59,22 +59,13 @@ impl<T: Precision> PolicyParts<'_, T> {
     /// Validates, then writes the bytecode into `out`; returns the number of bytes written.
     pub fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
         let (len, stack_depth) = self.check()?;
-        let out = out
-            .get_mut(..len)
-            .ok_or(EncodeError::BufferTooSmall { needed: len })?;
+        let out = out.get_mut(..len).ok_or(EncodeError::BufferTooSmall { needed: len })?;
         // After `check`, every write below fits: the fallbacks report the only way they could fail.
         let short = EncodeError::BufferTooSmall { needed: len };
         let mut w = Writer { out, at: 0 };
         w.bytes(&MAGIC).ok_or(short)?;
-        w.bytes(&[
-            FORMAT_VERSION,
-            T::WIDTH as u8,
-            self.n_inputs as u8,
-            self.programs.len() as u8,
-        ])
-        .ok_or(short)?;
-        w.bytes(&(self.consts.len() as u16).to_le_bytes())
-            .ok_or(short)?;
+        w.bytes(&[FORMAT_VERSION, T::WIDTH as u8, self.n_inputs as u8, self.programs.len() as u8]).ok_or(short)?;
+        w.bytes(&(self.consts.len() as u16).to_le_bytes()).ok_or(short)?;
         w.bytes(&(stack_depth as u16).to_le_bytes()).ok_or(short)?;
         w.bytes(&(len as u32).to_le_bytes()).ok_or(short)?;
         for &(low, high) in self.bounds {
@@ -88,9 +79,7 @@ impl<T: Precision> PolicyParts<'_, T> {
             let code_len: usize = program.iter().map(|t| t.encoded_len()).sum();
             w.bytes(&(code_len as u16).to_le_bytes()).ok_or(short)?;
             for token in program.iter().rev() {
-                let n = token
-                    .encode(w.out.get_mut(w.at..).ok_or(short)?)
-                    .ok_or(short)?;
+                let n = token.encode(w.out.get_mut(w.at..).ok_or(short)?).ok_or(short)?;
                 w.at += n;
             }
         }
@@ -107,15 +96,10 @@ impl<T: Precision> PolicyParts<'_, T> {
             return Err(EncodeError::OutputCount { outputs });
         }
         if self.n_inputs > 255 {
-            return Err(EncodeError::InputCount {
-                inputs: self.n_inputs,
-            });
+            return Err(EncodeError::InputCount { inputs: self.n_inputs });
         }
         if self.bounds.len() != outputs {
-            return Err(EncodeError::BoundsCount {
-                bounds: self.bounds.len(),
-                outputs,
-            });
+            return Err(EncodeError::BoundsCount { bounds: self.bounds.len(), outputs });
         }
         for (output, &(low, high)) in self.bounds.iter().enumerate() {
             if !bounds_ok(low, high) {
@@ -123,9 +107,7 @@ impl<T: Precision> PolicyParts<'_, T> {
             }
         }
         if self.consts.len() > usize::from(u16::MAX) {
-            return Err(EncodeError::ConstCount {
-                consts: self.consts.len(),
-            });
+            return Err(EncodeError::ConstCount { consts: self.consts.len() });
         }
         if let Some(index) = self.consts.iter().position(|c| !c.is_finite()) {
             return Err(EncodeError::NonFiniteConst { index });
@@ -256,13 +238,7 @@ impl<'a, T: Precision> Policy<'a, T> {
             return Err(err(5, K::UnknownPrecision { width }));
         }
         if usize::from(width) != T::WIDTH {
-            return Err(err(
-                5,
-                K::PrecisionMismatch {
-                    stored: width,
-                    requested: T::WIDTH as u8,
-                },
-            ));
+            return Err(err(5, K::PrecisionMismatch { stored: width, requested: T::WIDTH as u8 }));
         }
         let n_inputs = usize::from(n_inputs);
         let n_outputs = usize::from(n_outputs);
@@ -277,12 +253,7 @@ impl<'a, T: Precision> Policy<'a, T> {
         let consts_at = bounds_at + 2 * n_outputs * T::WIDTH;
         let programs_at = consts_at + n_consts * T::WIDTH;
         if programs_at > body_len {
-            return Err(err(
-                body_len,
-                K::Truncated {
-                    needed: programs_at + CHECKSUM_LEN,
-                },
-            ));
+            return Err(err(body_len, K::Truncated { needed: programs_at + CHECKSUM_LEN }));
         }
         let section = |from: usize, to: usize| body.get(from..to).ok_or(err(from, K::BadCount));
         let bounds = section(bounds_at, consts_at)?;
@@ -311,19 +282,13 @@ impl<'a, T: Precision> Policy<'a, T> {
         let mut actual_depth = 0;
         for _ in 0..n_outputs {
             // `at` stays below the input's length, so saturation never bites.
-            let len = usize::from(read_u16(rest, 0).ok_or(err(
-                at,
-                K::Truncated {
-                    needed: at.saturating_add(2 + CHECKSUM_LEN),
-                },
-            ))?);
+            let len = usize::from(
+                read_u16(rest, 0).ok_or(err(at, K::Truncated { needed: at.saturating_add(2 + CHECKSUM_LEN) }))?,
+            );
             let code_at = at.saturating_add(2);
-            let code = rest.get(2..2 + len).ok_or(err(
-                code_at,
-                K::Truncated {
-                    needed: code_at.saturating_add(len + CHECKSUM_LEN),
-                },
-            ))?;
+            let code = rest
+                .get(2..2 + len)
+                .ok_or(err(code_at, K::Truncated { needed: code_at.saturating_add(len + CHECKSUM_LEN) }))?;
             let depth = validate_code(code, code_at, n_inputs, n_consts, declared_depth)?;
             actual_depth = actual_depth.max(depth);
             rest = rest.get(2 + len..).unwrap_or(&[]);
@@ -333,13 +298,7 @@ impl<'a, T: Precision> Policy<'a, T> {
             return Err(err(at, K::TrailingBytes { declared: at }));
         }
         if actual_depth != declared_depth {
-            return Err(err(
-                10,
-                K::DepthMismatch {
-                    declared: declared_depth,
-                    actual: actual_depth,
-                },
-            ));
+            return Err(err(10, K::DepthMismatch { declared: declared_depth, actual: actual_depth }));
         }
         Ok(Policy {
             n_inputs,
@@ -407,11 +366,7 @@ impl<'a, T: Precision> Policy<'a, T> {
 
     /// The programs, one per output.
     pub fn programs(&self) -> Programs<'a, T> {
-        Programs {
-            rest: self.programs,
-            consts: self.consts,
-            _precision: PhantomData,
-        }
+        Programs { rest: self.programs, consts: self.consts, _precision: PhantomData }
     }
 
     /// The program of output `output`.
@@ -434,31 +389,16 @@ impl<'a, T: Precision> Policy<'a, T> {
     /// `lanes * n_outputs`, and `scratch` needs [`Policy::stack_depth`]` * lanes` slots.
     ///
     /// [`act`]: Policy::act
-    pub fn act_lanes(
-        &self,
-        lanes: usize,
-        obs: &[T],
-        actions: &mut [T],
-        scratch: &mut [T],
-    ) -> Result<(), SizeError> {
+    pub fn act_lanes(&self, lanes: usize, obs: &[T], actions: &mut [T], scratch: &mut [T]) -> Result<(), SizeError> {
         let need = |per_lane: usize| per_lane.saturating_mul(lanes);
         if obs.len() != need(self.n_inputs) {
-            return Err(SizeError::Inputs {
-                expected: need(self.n_inputs),
-                got: obs.len(),
-            });
+            return Err(SizeError::Inputs { expected: need(self.n_inputs), got: obs.len() });
         }
         if actions.len() != need(self.n_outputs) {
-            return Err(SizeError::Outputs {
-                expected: need(self.n_outputs),
-                got: actions.len(),
-            });
+            return Err(SizeError::Outputs { expected: need(self.n_outputs), got: actions.len() });
         }
         if scratch.len() < need(self.stack_depth) {
-            return Err(SizeError::Scratch {
-                needed: need(self.stack_depth),
-                got: scratch.len(),
-            });
+            return Err(SizeError::Scratch { needed: need(self.stack_depth), got: scratch.len() });
         }
         let bounds = self.bounds.chunks_exact(2 * T::WIDTH);
         for (k, (program, pair)) in self.programs().zip(bounds).enumerate() {
@@ -476,9 +416,7 @@ impl<'a, T: Precision> Policy<'a, T> {
             };
             machine.run();
             let values = scratch.get(..lanes).unwrap_or(&[]);
-            for (lane_actions, &value) in
-                actions.chunks_exact_mut(self.n_outputs.max(1)).zip(values)
-            {
+            for (lane_actions, &value) in actions.chunks_exact_mut(self.n_outputs.max(1)).zip(values) {
                 if let Some(slot) = lane_actions.get_mut(k) {
                     *slot = finish_action(value, low, high);
                 }
@@ -497,22 +435,13 @@ impl<'a, T: Precision> Policy<'a, T> {
 
     fn check_sizes(&self, inputs: usize, outputs: usize, scratch: usize) -> Result<(), SizeError> {
         if inputs != self.n_inputs {
-            return Err(SizeError::Inputs {
-                expected: self.n_inputs,
-                got: inputs,
-            });
+            return Err(SizeError::Inputs { expected: self.n_inputs, got: inputs });
         }
         if outputs != self.n_outputs {
-            return Err(SizeError::Outputs {
-                expected: self.n_outputs,
-                got: outputs,
-            });
+            return Err(SizeError::Outputs { expected: self.n_outputs, got: outputs });
         }
         if scratch < self.stack_depth {
-            return Err(SizeError::Scratch {
-                needed: self.stack_depth,
-                got: scratch,
-            });
+            return Err(SizeError::Scratch { needed: self.stack_depth, got: scratch });
         }
         Ok(())
     }
@@ -544,8 +473,7 @@ impl<'a, T: Precision, const INPUTS: usize, const OUTPUTS: usize, const STACK: u
     pub fn act(&self, obs: &[T; INPUTS]) -> [T; OUTPUTS] {
         let mut scratch = [T::ZERO; STACK];
         let mut actions = [T::ZERO; OUTPUTS];
-        self.policy
-            .act_unchecked_sizes(obs, &mut actions, &mut scratch);
+        self.policy.act_unchecked_sizes(obs, &mut actions, &mut scratch);
         actions
     }
 
@@ -574,11 +502,7 @@ impl<'a, T: Precision> Iterator for Programs<'a, T> {
         let len = usize::from(u16::from_le_bytes([*lo, *hi]));
         let (code, rest) = tail.split_at_checked(len)?;
         self.rest = rest;
-        Some(Program {
-            code,
-            consts: self.consts,
-            _precision: PhantomData,
-        })
+        Some(Program { code, consts: self.consts, _precision: PhantomData })
     }
 }
 
@@ -604,12 +528,9 @@ fn validate_code(
         let at = base.saturating_add(code.len().saturating_sub(rest.len()));
         let Some((token, tail)) = decode_token(rest) else {
             return Err(match rest {
-                [OPCODE_INPUT | OPCODE_CONST, ..] => err(
-                    at,
-                    K::Truncated {
-                        needed: base.saturating_add(code.len()).saturating_add(1),
-                    },
-                ),
+                [OPCODE_INPUT | OPCODE_CONST, ..] => {
+                    err(at, K::Truncated { needed: base.saturating_add(code.len()).saturating_add(1) })
+                }
                 [opcode, ..] => err(at, K::UnknownOpcode { opcode: *opcode }),
                 [] => err(at, K::EmptyProgram),
             });
@@ -633,21 +554,13 @@ fn validate_code(
         };
         depth = below.saturating_add(1);
         if depth > declared_depth || depth > MAX_STACK_DEPTH {
-            return Err(err(
-                at,
-                K::StackOverflow {
-                    declared: declared_depth,
-                },
-            ));
+            return Err(err(at, K::StackOverflow { declared: declared_depth }));
         }
         deepest = deepest.max(depth);
         rest = tail;
     }
     if depth != 1 {
-        return Err(err(
-            base.saturating_add(code.len()),
-            K::Unbalanced { values: depth },
-        ));
+        return Err(err(base.saturating_add(code.len()), K::Unbalanced { values: depth }));
     }
     Ok(deepest)
 }

@@ -69,14 +69,7 @@ impl<'a, T: Precision> Program<'a, T> {
 /// The interpreter.
 #[inline(always)]
 fn interpret<T: Precision>(code: &[u8], consts: &[u8], inputs: &[T], scratch: &mut [T]) -> T {
-    let mut machine = Machine {
-        rest: code,
-        top: T::ZERO,
-        sp: 0,
-        scratch,
-        inputs,
-        consts,
-    };
+    let mut machine = Machine { rest: code, top: T::ZERO, sp: 0, scratch, inputs, consts };
     while let [opcode, ..] = machine.rest {
         Op::step(&mut machine, *opcode);
     }
@@ -125,10 +118,7 @@ impl<T: Precision> Machine<'_, T> {
 #[inline(always)]
 fn pool_constant<T: Precision>(consts: &[u8], lo: u8, hi: u8) -> T {
     let start = usize::from(u16::from_le_bytes([lo, hi])) * T::WIDTH;
-    consts
-        .get(start..start + T::WIDTH)
-        .and_then(T::from_le_slice)
-        .unwrap_or(T::ZERO)
+    consts.get(start..start + T::WIDTH).and_then(T::from_le_slice).unwrap_or(T::ZERO)
 }
 
 impl<T: Precision> Executor<T> for Machine<'_, T> {
@@ -138,11 +128,7 @@ impl<T: Precision> Executor<T> for Machine<'_, T> {
             self.rest = &[];
             return;
         };
-        let value = self
-            .inputs
-            .get(usize::from(*index))
-            .copied()
-            .unwrap_or(T::ZERO);
+        let value = self.inputs.get(usize::from(*index)).copied().unwrap_or(T::ZERO);
         self.rest = tail;
         self.push(value);
     }
@@ -258,9 +244,7 @@ impl<T: Precision> Executor<T> for LaneMachine<'_, T> {
         let top = self.sp.saturating_sub(1).saturating_mul(self.lanes);
         let (below, above) = self.stack.split_at_mut(top.min(self.stack.len()));
         let second_start = top.saturating_sub(self.lanes);
-        if let (Some(second), Some(first)) =
-            (below.get_mut(second_start..), above.get(..self.lanes))
-        {
+        if let (Some(second), Some(first)) = (below.get_mut(second_start..), above.get(..self.lanes)) {
             for (s, &a) in second.iter_mut().zip(first) {
                 *s = f(a, *s);
             }
@@ -295,9 +279,7 @@ impl Iterator for TokensReversed<'_> {
 pub(crate) fn decode_token(code: &[u8]) -> Option<(Token, &[u8])> {
     match code {
         [OPCODE_INPUT, index, tail @ ..] => Some((Token::Input(*index), tail)),
-        [OPCODE_CONST, lo, hi, tail @ ..] => {
-            Some((Token::Const(u16::from_le_bytes([*lo, *hi])), tail))
-        }
+        [OPCODE_CONST, lo, hi, tail @ ..] => Some((Token::Const(u16::from_le_bytes([*lo, *hi])), tail)),
         [OPCODE_INPUT | OPCODE_CONST, ..] => None,
         [opcode, tail @ ..] => Op::from_opcode(*opcode).map(|op| (Token::Op(op), tail)),
         [] => None,

@@ -96,11 +96,7 @@ pub struct ProgramShape {
 /// let shape = check_program(&t, 4, 1).unwrap();
 /// assert_eq!(shape.stack_depth, 3);
 /// ```
-pub fn check_program(
-    tokens: &[Token],
-    n_inputs: usize,
-    n_consts: usize,
-) -> Result<ProgramShape, ProgramError> {
+pub fn check_program(tokens: &[Token], n_inputs: usize, n_consts: usize) -> Result<ProgramShape, ProgramError> {
     let at = |position: usize, kind| ProgramError { position, kind };
     if tokens.is_empty() {
         return Err(at(0, ProgramErrorKind::Empty));
@@ -117,16 +113,10 @@ pub fn check_program(
         }
         match token {
             Token::Input(i) if usize::from(i) >= n_inputs => {
-                return Err(at(
-                    position,
-                    ProgramErrorKind::InputOutOfRange { index: i.into() },
-                ));
+                return Err(at(position, ProgramErrorKind::InputOutOfRange { index: i.into() }));
             }
             Token::Const(i) if usize::from(i) >= n_consts => {
-                return Err(at(
-                    position,
-                    ProgramErrorKind::ConstOutOfRange { index: i.into() },
-                ));
+                return Err(at(position, ProgramErrorKind::ConstOutOfRange { index: i.into() }));
             }
             _ => {}
         }
@@ -134,10 +124,7 @@ pub fn check_program(
         code_bytes += token.encoded_len();
     }
     if open != 0 {
-        return Err(at(
-            tokens.len(),
-            ProgramErrorKind::Incomplete { missing: open },
-        ));
+        return Err(at(tokens.len(), ProgramErrorKind::Incomplete { missing: open }));
     }
     // Backward pass: the stack depth of the evaluation order (reverse prefix).
     let mut depth: usize = 0;
@@ -149,9 +136,5 @@ pub fn check_program(
     if stack_depth > MAX_STACK_DEPTH {
         return Err(at(0, ProgramErrorKind::TooDeep { depth: stack_depth }));
     }
-    Ok(ProgramShape {
-        tokens: tokens.len(),
-        code_bytes,
-        stack_depth,
-    })
+    Ok(ProgramShape { tokens: tokens.len(), code_bytes, stack_depth })
 }

@@ -2,26 +2,14 @@
 //! panic.
 
 use dsp_runtime::{
-    DecodeErrorKind as K, EncodeError, Op, Policy, PolicyParts, ProgramErrorKind, SizeError, Token,
-    crc32,
+    DecodeErrorKind as K, EncodeError, Op, Policy, PolicyParts, ProgramErrorKind, SizeError, Token, crc32,
 };
 
-const PROGRAM: [Token; 5] = [
-    Token::Op(Op::Add),
-    Token::Op(Op::Mul),
-    Token::Const(0),
-    Token::Input(2),
-    Token::Input(3),
-];
+const PROGRAM: [Token; 5] = [Token::Op(Op::Add), Token::Op(Op::Mul), Token::Const(0), Token::Input(2), Token::Input(3)];
 
 /// The worked example of docs/bytecode.md: 43 bytes, code at 30..39.
 fn valid() -> Vec<u8> {
-    let parts = PolicyParts {
-        n_inputs: 4,
-        bounds: &[(-1.0f32, 1.0)],
-        consts: &[10.0],
-        programs: &[&PROGRAM],
-    };
+    let parts = PolicyParts { n_inputs: 4, bounds: &[(-1.0f32, 1.0)], consts: &[10.0], programs: &[&PROGRAM] };
     let mut bytes = vec![0; parts.encoded_len().unwrap()];
     parts.encode(&mut bytes).unwrap();
     bytes
@@ -42,14 +30,7 @@ fn error(bytes: &[u8]) -> (usize, K, String) {
 
 #[test]
 fn truncated_input() {
-    assert_eq!(
-        error(&[]),
-        (
-            0,
-            K::Truncated { needed: 20 },
-            "byte 0: truncated: 20 bytes needed".into()
-        )
-    );
+    assert_eq!(error(&[]), (0, K::Truncated { needed: 20 }, "byte 0: truncated: 20 bytes needed".into()));
     let v = valid();
     assert_eq!(error(&v[..42]).1, K::Truncated { needed: 43 });
     assert_eq!(error(&v[..42]).0, 42);
@@ -59,24 +40,10 @@ fn truncated_input() {
 fn bad_magic_and_version() {
     let mut v = valid();
     v[0] = b'X';
-    assert_eq!(
-        error(&v),
-        (
-            0,
-            K::BadMagic,
-            "byte 0: not dsp bytecode (bad magic)".into()
-        )
-    );
+    assert_eq!(error(&v), (0, K::BadMagic, "byte 0: not dsp bytecode (bad magic)".into()));
     let mut v = valid();
     v[4] = 2;
-    assert_eq!(
-        error(&v),
-        (
-            4,
-            K::UnsupportedVersion { version: 2 },
-            "byte 4: unsupported format version 2".into()
-        )
-    );
+    assert_eq!(error(&v), (4, K::UnsupportedVersion { version: 2 }, "byte 4: unsupported format version 2".into()));
 }
 
 #[test]
@@ -89,46 +56,18 @@ fn trailing_bytes_and_checksum() {
     v[24] ^= 1; // a constant bit
     let (offset, kind, message) = error(&v);
     assert_eq!(offset, 39);
-    assert!(
-        matches!(
-            kind,
-            K::BadChecksum {
-                stored: 0x1728_9e3d,
-                ..
-            }
-        ),
-        "{kind:?}"
-    );
-    assert!(
-        message.starts_with("byte 39: checksum mismatch (stored 0x17289e3d"),
-        "{message}"
-    );
+    assert!(matches!(kind, K::BadChecksum { stored: 0x1728_9e3d, .. }), "{kind:?}");
+    assert!(message.starts_with("byte 39: checksum mismatch (stored 0x17289e3d"), "{message}");
 }
 
 #[test]
 fn precision() {
     let v = valid();
-    assert_eq!(
-        Policy::<f64>::decode(&v).unwrap_err().kind,
-        K::PrecisionMismatch {
-            stored: 4,
-            requested: 8
-        }
-    );
-    assert_eq!(
-        Policy::<f64>::decode(&v).unwrap_err().to_string(),
-        "byte 5: bytecode is f32 but f64 was requested"
-    );
+    assert_eq!(Policy::<f64>::decode(&v).unwrap_err().kind, K::PrecisionMismatch { stored: 4, requested: 8 });
+    assert_eq!(Policy::<f64>::decode(&v).unwrap_err().to_string(), "byte 5: bytecode is f32 but f64 was requested");
     let mut v = valid();
     v[5] = 2;
-    assert_eq!(
-        error(&reseal(v)),
-        (
-            5,
-            K::UnknownPrecision { width: 2 },
-            "byte 5: unknown precision byte 2".into()
-        )
-    );
+    assert_eq!(error(&reseal(v)), (5, K::UnknownPrecision { width: 2 }, "byte 5: unknown precision byte 2".into()));
 }
 
 #[test]
@@ -141,14 +80,7 @@ fn bad_counts_bounds_and_constants() {
     assert_eq!(error(&reseal(v)).0, 16);
     let mut v = valid();
     v[24..28].copy_from_slice(&f32::NAN.to_le_bytes());
-    assert_eq!(
-        error(&reseal(v)),
-        (
-            24,
-            K::NonFiniteConst { index: 0 },
-            "byte 24: constant 0 is not finite".into()
-        )
-    );
+    assert_eq!(error(&reseal(v)), (24, K::NonFiniteConst { index: 0 }, "byte 24: constant 0 is not finite".into()));
     let mut v = valid();
     v[8] = 9; // 9 constants would run into the checksum
     assert!(matches!(error(&reseal(v)).1, K::Truncated { .. }));
@@ -158,24 +90,10 @@ fn bad_counts_bounds_and_constants() {
 fn bad_code() {
     let mut v = valid();
     v[37] = 0x7f;
-    assert_eq!(
-        error(&reseal(v)),
-        (
-            37,
-            K::UnknownOpcode { opcode: 0x7f },
-            "byte 37: unknown opcode 0x7f".into()
-        )
-    );
+    assert_eq!(error(&reseal(v)), (37, K::UnknownOpcode { opcode: 0x7f }, "byte 37: unknown opcode 0x7f".into()));
     let mut v = valid();
     v[31] = 4; // s5 in a 4-input policy
-    assert_eq!(
-        error(&reseal(v)),
-        (
-            30,
-            K::InputOutOfRange { index: 4 },
-            "byte 30: input s5 does not exist".into()
-        )
-    );
+    assert_eq!(error(&reseal(v)), (30, K::InputOutOfRange { index: 4 }, "byte 30: input s5 does not exist".into()));
     let mut v = valid();
     v[35] = 1; // constant 1 of a 1-constant pool
     assert_eq!(error(&reseal(v)).1, K::ConstOutOfRange { index: 1 });
@@ -188,11 +106,7 @@ fn bad_code() {
     v[38] = 0x05; // `add` becomes `sin`: two values are left
     assert_eq!(
         error(&reseal(v)),
-        (
-            39,
-            K::Unbalanced { values: 2 },
-            "byte 39: program leaves 2 values instead of 1".into()
-        )
+        (39, K::Unbalanced { values: 2 }, "byte 39: program leaves 2 values instead of 1".into())
     );
     let mut v = valid();
     v[10] = 2; // declared depth 2, the program needs 3
@@ -201,14 +115,7 @@ fn bad_code() {
     v[10] = 4;
     assert_eq!(
         error(&reseal(v)),
-        (
-            10,
-            K::DepthMismatch {
-                declared: 4,
-                actual: 3
-            },
-            "byte 10: declared stack depth 4, programs need 3".into()
-        )
+        (10, K::DepthMismatch { declared: 4, actual: 3 }, "byte 10: declared stack depth 4, programs need 3".into())
     );
 }
 
@@ -216,64 +123,22 @@ fn bad_code() {
 fn encoder_rejects_what_the_decoder_would() {
     let enc = |parts: PolicyParts<'_, f64>| parts.encoded_len().unwrap_err();
     let p: &[Token] = &PROGRAM;
-    let base = PolicyParts {
-        n_inputs: 4,
-        bounds: &[(-1.0, 1.0)],
-        consts: &[10.0],
-        programs: &[p],
-    };
-    assert_eq!(
-        enc(PolicyParts {
-            consts: &[f64::INFINITY],
-            ..base
-        }),
-        EncodeError::NonFiniteConst { index: 0 }
-    );
-    assert_eq!(
-        enc(PolicyParts {
-            bounds: &[(1.0, -1.0)],
-            ..base
-        }),
-        EncodeError::BadBounds { output: 0 }
-    );
-    assert_eq!(
-        enc(PolicyParts {
-            bounds: &[],
-            ..base
-        }),
-        EncodeError::BoundsCount {
-            bounds: 0,
-            outputs: 1
-        }
-    );
-    assert_eq!(
-        enc(PolicyParts {
-            programs: &[],
-            bounds: &[],
-            ..base
-        }),
-        EncodeError::OutputCount { outputs: 0 }
-    );
-    let e = enc(PolicyParts {
-        n_inputs: 3,
-        ..base
-    });
+    let base = PolicyParts { n_inputs: 4, bounds: &[(-1.0, 1.0)], consts: &[10.0], programs: &[p] };
+    assert_eq!(enc(PolicyParts { consts: &[f64::INFINITY], ..base }), EncodeError::NonFiniteConst { index: 0 });
+    assert_eq!(enc(PolicyParts { bounds: &[(1.0, -1.0)], ..base }), EncodeError::BadBounds { output: 0 });
+    assert_eq!(enc(PolicyParts { bounds: &[], ..base }), EncodeError::BoundsCount { bounds: 0, outputs: 1 });
+    assert_eq!(enc(PolicyParts { programs: &[], bounds: &[], ..base }), EncodeError::OutputCount { outputs: 0 });
+    let e = enc(PolicyParts { n_inputs: 3, ..base });
     assert_eq!(e.to_string(), "output 0: token 4: input s4 does not exist");
     let short: &[Token] = &PROGRAM[..4];
-    match enc(PolicyParts {
-        programs: &[short],
-        ..base
-    }) {
+    match enc(PolicyParts { programs: &[short], ..base }) {
         EncodeError::Program { error, .. } => {
             assert_eq!(error.kind, ProgramErrorKind::Incomplete { missing: 1 })
         }
         other => panic!("{other:?}"),
     }
     let mut small = [0u8; 10];
-    assert_eq!(
-        base.encode(&mut small),
-        Err(EncodeError::BufferTooSmall { needed: 55 })
-    );
+    assert_eq!(base.encode(&mut small), Err(EncodeError::BufferTooSmall { needed: 55 }));
 }
 
 #[test]
@@ -282,17 +147,8 @@ fn wrong_buffer_sizes_are_errors() {
     let policy = Policy::<f32>::decode(&v).unwrap();
     let mut act = [0.0];
     let mut scratch = [0.0; 3];
-    assert_eq!(
-        policy.act(&[0.0; 3], &mut act, &mut scratch),
-        Err(SizeError::Inputs {
-            expected: 4,
-            got: 3
-        })
-    );
-    assert_eq!(
-        policy.act(&[0.0; 4], &mut act, &mut scratch[..2]),
-        Err(SizeError::Scratch { needed: 3, got: 2 })
-    );
+    assert_eq!(policy.act(&[0.0; 3], &mut act, &mut scratch), Err(SizeError::Inputs { expected: 4, got: 3 }));
+    assert_eq!(policy.act(&[0.0; 4], &mut act, &mut scratch[..2]), Err(SizeError::Scratch { needed: 3, got: 2 }));
     assert!(policy.evaluator::<4, 2, 3>().is_err());
 }
 
@@ -311,15 +167,7 @@ fn accepted_policies_act_finite_and_in_bounds(bytes: &[u8]) {
     if let Ok(policy) = Policy::<f32>::decode(bytes) {
         let mut scratch = vec![0.0; policy.stack_depth()];
         let mut act = vec![0.0; policy.n_outputs()];
-        for obs_value in [
-            0.0,
-            -0.0,
-            1.0,
-            f32::NAN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            1e-45,
-        ] {
+        for obs_value in [0.0, -0.0, 1.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1e-45] {
             let obs = vec![obs_value; policy.n_inputs()];
             policy.act(&obs, &mut act, &mut scratch).unwrap();
             for (i, a) in act.iter().enumerate() {

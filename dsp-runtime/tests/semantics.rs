@@ -7,20 +7,13 @@ const SPEC: &str = include_str!("../../docs/semantics.md");
 
 /// The rows of the first markdown table after `heading`, as trimmed cells (header row skipped).
 fn table_after(heading: &str) -> Vec<Vec<String>> {
-    let start = SPEC
-        .find(heading)
-        .unwrap_or_else(|| panic!("no {heading:?} in semantics.md"));
+    let start = SPEC.find(heading).unwrap_or_else(|| panic!("no {heading:?} in semantics.md"));
     SPEC[start..]
         .lines()
         .skip_while(|l| !l.starts_with('|'))
         .take_while(|l| l.starts_with('|'))
         .skip(2)
-        .map(|l| {
-            l.trim_matches('|')
-                .split('|')
-                .map(|c| c.trim().trim_matches('`').to_string())
-                .collect()
-        })
+        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().trim_matches('`').to_string()).collect())
         .collect()
 }
 
@@ -29,9 +22,7 @@ fn parse_value(text: &str) -> f64 {
         "nan" => f64::NAN,
         "inf" => f64::INFINITY,
         "-inf" => f64::NEG_INFINITY,
-        other => other
-            .parse()
-            .unwrap_or_else(|_| panic!("bad number {other:?}")),
+        other => other.parse().unwrap_or_else(|_| panic!("bad number {other:?}")),
     }
 }
 
@@ -58,37 +49,19 @@ fn same(expected: f64, got: f64) -> bool {
     (expected.is_nan() && got.is_nan()) || expected.to_bits() == got.to_bits()
 }
 
-fn check_row<T: Precision>(
-    row: &[String],
-    value_col: usize,
-    action_col: usize,
-) -> Result<(), String> {
+fn check_row<T: Precision>(row: &[String], value_col: usize, action_col: usize) -> Result<(), String> {
     let (tokens, consts) = parse_prefix(&row[0]);
-    let obs = [
-        T::from_f64(parse_value(&row[1])),
-        T::from_f64(parse_value(&row[2])),
-    ];
+    let obs = [T::from_f64(parse_value(&row[1])), T::from_f64(parse_value(&row[2]))];
     let consts: Vec<T> = consts.into_iter().map(T::from_f64).collect();
     let bounds = [(T::from_f64(-5.0), T::from_f64(5.0))];
-    let parts = PolicyParts {
-        n_inputs: 2,
-        bounds: &bounds,
-        consts: &consts,
-        programs: &[&tokens],
-    };
+    let parts = PolicyParts { n_inputs: 2, bounds: &bounds, consts: &consts, programs: &[&tokens] };
     let mut bytes = vec![0; parts.encoded_len().map_err(|e| e.to_string())?];
     parts.encode(&mut bytes).map_err(|e| e.to_string())?;
     let policy = Policy::<T>::decode(&bytes).map_err(|e| e.to_string())?;
     let mut scratch = vec![T::ZERO; policy.stack_depth()];
-    let value = policy
-        .program(0)
-        .expect("program")
-        .eval(&obs, &mut scratch)
-        .to_f64();
+    let value = policy.program(0).expect("program").eval(&obs, &mut scratch).to_f64();
     let mut action = [T::ZERO];
-    policy
-        .act(&obs, &mut action, &mut scratch)
-        .map_err(|e| e.to_string())?;
+    policy.act(&obs, &mut action, &mut scratch).map_err(|e| e.to_string())?;
     let want_value = parse_value(&row[value_col]);
     let want_action = parse_value(&row[action_col]);
     if !same(T::from_f64(want_value).to_f64(), value) || !same(want_action, action[0].to_f64()) {
@@ -124,14 +97,8 @@ fn the_spec_op_table_lists_exactly_the_runtime_ops() {
         .into_iter()
         .map(|row| (row[0].clone(), row[1].parse().expect("arity")))
         .collect();
-    let ours: Vec<(String, u8)> = Op::ALL
-        .iter()
-        .map(|op| (op.name().to_string(), op.arity()))
-        .collect();
-    assert_eq!(
-        listed, ours,
-        "docs/semantics.md's op table and Op::ALL differ"
-    );
+    let ours: Vec<(String, u8)> = Op::ALL.iter().map(|op| (op.name().to_string(), op.arity())).collect();
+    assert_eq!(listed, ours, "docs/semantics.md's op table and Op::ALL differ");
 }
 
 #[test]
@@ -139,8 +106,7 @@ fn every_op_has_an_edge_case() {
     let rows = table_after("## Edge cases");
     for op in Op::ALL {
         assert!(
-            rows.iter()
-                .any(|row| row[0].split_whitespace().any(|w| w == op.name())),
+            rows.iter().any(|row| row[0].split_whitespace().any(|w| w == op.name())),
             "no edge case for {op} in docs/semantics.md"
         );
     }

@@ -25,10 +25,7 @@ fn python_reference(id: &str) -> &'static str {
 }
 
 fn main() {
-    let budget = std::env::args()
-        .skip(1)
-        .find_map(|a| a.parse::<f64>().ok())
-        .unwrap_or(1.0);
+    let budget = std::env::args().skip(1).find_map(|a| a.parse::<f64>().ok()).unwrap_or(1.0);
     println!("{:<44} {:>14} {:>14}", "environment", "steps/s", "Python");
     for registration in env::registry() {
         let Some(mut e) = registration.make() else {
@@ -65,11 +62,7 @@ fn main() {
         }
         black_box(&obs);
         let rate = steps as f64 / start.elapsed().as_secs_f64();
-        let shown = if rate >= 1e6 {
-            format!("{:.1} M", rate / 1e6)
-        } else {
-            format!("{:.1} k", rate / 1e3)
-        };
+        let shown = if rate >= 1e6 { format!("{:.1} M", rate / 1e6) } else { format!("{:.1} k", rate / 1e3) };
         println!(
             "{:<44} {:>14} {:>14}",
             registration.qualified_id(),

@@ -72,28 +72,16 @@ pub struct MlpAnchor {
 impl MlpAnchor {
     /// Reads and checks a `dsp-anchor-mlp/1` document.
     pub fn from_json(text: &str) -> Result<MlpAnchor, AnchorError> {
-        let file: MlpFile = serde_json::from_str(text)
-            .map_err(|e| AnchorError(format!("not a dsp-anchor-mlp/1 file: {e}")))?;
+        let file: MlpFile =
+            serde_json::from_str(text).map_err(|e| AnchorError(format!("not a dsp-anchor-mlp/1 file: {e}")))?;
         if file.format != "dsp-anchor-mlp/1" {
-            return Err(AnchorError(format!(
-                "format {:?}: expected \"dsp-anchor-mlp/1\"",
-                file.format
-            )));
+            return Err(AnchorError(format!("format {:?}: expected \"dsp-anchor-mlp/1\"", file.format)));
         }
-        if file
-            .obs_normalization
-            .as_ref()
-            .is_some_and(|v| !v.is_null())
-        {
-            return Err(AnchorError(
-                "obs_normalization is not supported (no anchor uses it)".into(),
-            ));
+        if file.obs_normalization.as_ref().is_some_and(|v| !v.is_null()) {
+            return Err(AnchorError("obs_normalization is not supported (no anchor uses it)".into()));
         }
         if file.output.squash != "tanh" {
-            return Err(AnchorError(format!(
-                "output.squash {:?}: only \"tanh\" is supported",
-                file.output.squash
-            )));
+            return Err(AnchorError(format!("output.squash {:?}: only \"tanh\" is supported", file.output.squash)));
         }
         let mut inputs = file.obs_dim + usize::from(file.time_feature);
         let mut layers = Vec::new();
@@ -107,26 +95,16 @@ impl MlpAnchor {
                     )));
                 }
             };
-            if layer.weight.iter().any(|row| row.len() != inputs)
-                || layer.weight.len() != layer.bias.len()
-            {
+            if layer.weight.iter().any(|row| row.len() != inputs) || layer.weight.len() != layer.bias.len() {
                 return Err(AnchorError(format!(
                     "layers[{k}]: weight is not {} x {inputs} with a bias per row",
                     layer.bias.len()
                 )));
             }
-            layers.push(Dense {
-                inputs,
-                weight: layer.weight.concat(),
-                bias: layer.bias.clone(),
-                relu,
-            });
+            layers.push(Dense { inputs, weight: layer.weight.concat(), bias: layer.bias.clone(), relu });
             inputs = layer.bias.len();
         }
-        if inputs != file.act_dim
-            || file.output.low.len() != file.act_dim
-            || file.output.high.len() != file.act_dim
-        {
+        if inputs != file.act_dim || file.output.low.len() != file.act_dim || file.output.high.len() != file.act_dim {
             return Err(AnchorError(format!(
                 "the last layer has {inputs} outputs and the bounds {}, for act_dim {}",
                 file.output.low.len(),

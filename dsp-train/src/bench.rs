@@ -87,12 +87,11 @@ pub fn run(env_id: &str) -> Result<Figures, String> {
         2 => "10*s2 + 0.1*s1".to_string(),
         _ => "-2*s2 - (8*s2 + 2*s3)/s1".to_string(),
     };
-    let expr =
-        dsp_codegen::infix::parse(&formula, spec.observation_size).map_err(|e| e.to_string())?;
+    let expr = dsp_codegen::infix::parse(&formula, spec.observation_size).map_err(|e| e.to_string())?;
     let bounds = spec.action_bounds.clone();
     let actions = vec![expr; spec.action_size()];
-    let policy = dsp_codegen::PolicyFile::new(None, spec.observation_size, bounds, actions)
-        .map_err(|e| e.to_string())?;
+    let policy =
+        dsp_codegen::PolicyFile::new(None, spec.observation_size, bounds, actions).map_err(|e| e.to_string())?;
     let bytes = policy.to_bytecode::<f64>().map_err(|e| e.to_string())?;
     let decoded = dsp_runtime::Policy::<f64>::decode(&bytes).map_err(|e| e.to_string())?;
     let mut controller = RuntimeController::new(decoded);
@@ -110,8 +109,7 @@ pub fn run(env_id: &str) -> Result<Figures, String> {
     config.restarts = 1;
     config.budget = 25 * config.batch_size;
     config.constant_optimization.enabled = false;
-    let search =
-        Search::new(&registration.qualified_id(), config.clone()).map_err(|e| e.to_string())?;
+    let search = Search::new(&registration.qualified_id(), config.clone()).map_err(|e| e.to_string())?;
     let mut states = search.initial_states();
     let start = Instant::now();
     search.run(&mut states, &Quiet);

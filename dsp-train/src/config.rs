@@ -88,11 +88,7 @@ impl Default for SearchConfig {
             library: LibraryConfig::default(),
             prior: PriorConfig {
                 uniform_arity: true,
-                soft_length: Some(SoftLength {
-                    loc: 10.0,
-                    variance: 20.0,
-                    terminal_only_when_completing: true,
-                }),
+                soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
                 min_length: 4,
                 max_length: 30,
                 no_inverse_child: true,
@@ -113,10 +109,7 @@ impl Default for SearchConfig {
 impl Default for LibraryConfig {
     fn default() -> Self {
         LibraryConfig {
-            ops: ["add", "sub", "mul", "div", "sin", "cos", "exp", "log"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
+            ops: ["add", "sub", "mul", "div", "sin", "cos", "exp", "log"].iter().map(|s| s.to_string()).collect(),
             constants: vec![0.1, 1.0, 5.0],
         }
     }
@@ -124,20 +117,13 @@ impl Default for LibraryConfig {
 
 impl Default for ConstantOptimization {
     fn default() -> Self {
-        ConstantOptimization {
-            enabled: true,
-            episodes: 50,
-            evaluations: 1500,
-        }
+        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500 }
     }
 }
 
 impl Default for EvaluationConfig {
     fn default() -> Self {
-        EvaluationConfig {
-            episodes: 1000,
-            first_seed: 0,
-        }
+        EvaluationConfig { episodes: 1000, first_seed: 0 }
     }
 }
 
@@ -157,10 +143,7 @@ impl std::fmt::Display for ConfigError {
 impl std::error::Error for ConfigError {}
 
 fn bad(path: &str, message: impl Into<String>) -> ConfigError {
-    ConfigError {
-        path: path.to_string(),
-        message: message.into(),
-    }
+    ConfigError { path: path.to_string(), message: message.into() }
 }
 
 impl SearchConfig {
@@ -176,20 +159,12 @@ impl SearchConfig {
     /// Reads a config file's JSON over `self`: the fields it has replace the current ones.
     pub fn merge_json(&self, text: &str) -> Result<SearchConfig, ConfigError> {
         let mut base = serde_json::to_value(self).map_err(|e| bad(".", e.to_string()))?;
-        let patch: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| bad(".", e.to_string()))?;
+        let patch: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(".", e.to_string()))?;
         merge(&mut base, patch, "")?;
         let de = base;
         let config: SearchConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
-            bad(
-                if path.is_empty() || path == "?" {
-                    "."
-                } else {
-                    &path
-                },
-                e.into_inner().to_string(),
-            )
+            bad(if path.is_empty() || path == "?" { "." } else { &path }, e.into_inner().to_string())
         })?;
         Ok(config)
     }
@@ -203,19 +178,10 @@ impl SearchConfig {
             return Err(bad("batch_size", "must be at least 2"));
         }
         if self.budget < self.batch_size {
-            return Err(bad(
-                "budget",
-                format!(
-                    "{} is less than one batch ({})",
-                    self.budget, self.batch_size
-                ),
-            ));
+            return Err(bad("budget", format!("{} is less than one batch ({})", self.budget, self.batch_size)));
         }
         if !(self.epsilon > 0.0 && self.epsilon <= 1.0) {
-            return Err(bad(
-                "epsilon",
-                format!("{}: must be in (0, 1]", self.epsilon),
-            ));
+            return Err(bad("epsilon", format!("{}: must be in (0, 1]", self.epsilon)));
         }
         if !(self.entropy_weight >= 0.0 && self.entropy_weight.is_finite()) {
             return Err(bad("entropy_weight", "must be a finite number >= 0"));
@@ -235,24 +201,17 @@ impl SearchConfig {
         if self.evaluation.episodes == 0 {
             return Err(bad("evaluation.episodes", "must be at least 1"));
         }
-        let train = self.train_seed
-            ..self.train_seed + self.train_episodes.max(self.constant_optimization.episodes) as u64;
-        let eval = self.evaluation.first_seed
-            ..self.evaluation.first_seed + self.evaluation.episodes as u64;
+        let train =
+            self.train_seed..self.train_seed + self.train_episodes.max(self.constant_optimization.episodes) as u64;
+        let eval = self.evaluation.first_seed..self.evaluation.first_seed + self.evaluation.episodes as u64;
         if train.start < eval.end && eval.start < train.end {
-            return Err(bad(
-                "train_seed",
-                format!("training seeds {train:?} overlap the evaluation seeds {eval:?}"),
-            ));
+            return Err(bad("train_seed", format!("training seeds {train:?} overlap the evaluation seeds {eval:?}")));
         }
         let p = &self.prior;
         if p.min_length == 0 || p.min_length > p.max_length {
             return Err(bad(
                 "prior.min_length",
-                format!(
-                    "{} must be between 1 and max_length ({})",
-                    p.min_length, p.max_length
-                ),
+                format!("{} must be between 1 and max_length ({})", p.min_length, p.max_length),
             ));
         }
         if p.max_length > 256 {
@@ -260,20 +219,13 @@ impl SearchConfig {
         }
         if let Some(s) = &p.soft_length {
             if !(s.variance > 0.0 && s.variance.is_finite() && s.loc.is_finite()) {
-                return Err(bad(
-                    "prior.soft_length",
-                    "loc must be finite and variance > 0",
-                ));
+                return Err(bad("prior.soft_length", "loc must be finite and variance > 0"));
             }
         }
         if self.constant_optimization.enabled
-            && (self.constant_optimization.episodes == 0
-                || self.constant_optimization.evaluations == 0)
+            && (self.constant_optimization.episodes == 0 || self.constant_optimization.evaluations == 0)
         {
-            return Err(bad(
-                "constant_optimization",
-                "episodes and evaluations must be at least 1",
-            ));
+            return Err(bad("constant_optimization", "episodes and evaluations must be at least 1"));
         }
         if self.hall_of_fame == 0 {
             return Err(bad("hall_of_fame", "must be at least 1"));
@@ -286,9 +238,7 @@ impl SearchConfig {
 
     /// The seeds of the training episodes.
     pub fn train_seeds(&self) -> Vec<u64> {
-        (0..self.train_episodes as u64)
-            .map(|i| self.train_seed + i)
-            .collect()
+        (0..self.train_episodes as u64).map(|i| self.train_seed + i).collect()
     }
 
     /// Iterations per run.
@@ -298,24 +248,14 @@ impl SearchConfig {
 }
 
 /// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks.
-fn merge(
-    base: &mut serde_json::Value,
-    patch: serde_json::Value,
-    path: &str,
-) -> Result<(), ConfigError> {
+fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> Result<(), ConfigError> {
     use serde_json::Value;
     match (base, patch) {
         (Value::Object(b), Value::Object(p)) => {
             for (key, value) in p {
-                let here = if path.is_empty() {
-                    key.clone()
-                } else {
-                    format!("{path}.{key}")
-                };
+                let here = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
                 match b.get_mut(&key) {
-                    Some(slot) if slot.is_object() && value.is_object() => {
-                        merge(slot, value, &here)?
-                    }
+                    Some(slot) if slot.is_object() && value.is_object() => merge(slot, value, &here)?,
                     Some(slot) => *slot = value,
                     // An optional block that is off by default (null) accepts a whole object.
                     None => {
@@ -324,11 +264,7 @@ fn merge(
                             &here,
                             format!(
                                 "unknown key; known keys here: {}",
-                                known
-                                    .iter()
-                                    .map(|k| k.as_str())
-                                    .collect::<Vec<_>>()
-                                    .join(", ")
+                                known.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", ")
                             ),
                         ));
                     }

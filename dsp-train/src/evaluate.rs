@@ -30,9 +30,7 @@ pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<()
         ))
     })?;
     let spec = env.spec();
-    if policy.observation_size != spec.observation_size
-        || policy.action_bounds.len() != spec.action_size()
-    {
+    if policy.observation_size != spec.observation_size || policy.action_bounds.len() != spec.action_size() {
         return Err(EvalError(format!(
             "the policy reads {} inputs and writes {} actions; {} has {} observations and {} actions",
             policy.observation_size,
@@ -69,11 +67,8 @@ fn run_all<T: Precision>(bytes: &[u8], registration: &Registration, seeds: &[u64
     seeds
         .par_chunks(16)
         .flat_map_iter(|chunk| {
-            let mut env: Box<dyn Env> = registration
-                .make()
-                .unwrap_or_else(|| panic!("checked by check_fits"));
-            let policy = Policy::<T>::decode(bytes)
-                .unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
+            let mut env: Box<dyn Env> = registration.make().unwrap_or_else(|| panic!("checked by check_fits"));
+            let policy = Policy::<T>::decode(bytes).unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
             let mut controller = RuntimeController::new(policy);
             chunk
                 .iter()
@@ -92,9 +87,7 @@ pub fn evaluate(
     float: FloatType,
 ) -> Result<ReturnStats, EvalError> {
     let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
-    let returns: Vec<f64> = self::episodes(policy, registration, &seeds, float)?
-        .iter()
-        .map(|e| e.total_reward)
-        .collect();
+    let returns: Vec<f64> =
+        self::episodes(policy, registration, &seeds, float)?.iter().map(|e| e.total_reward).collect();
     Ok(ReturnStats::of(&returns))
 }

@@ -145,10 +145,7 @@ fn main() -> ExitCode {
             let text = e.to_string();
             eprintln!(
                 "dsp-train: {} (see --help)",
-                text.lines()
-                    .next()
-                    .unwrap_or("invalid arguments")
-                    .trim_start_matches("error: ")
+                text.lines().next().unwrap_or("invalid arguments").trim_start_matches("error: ")
             );
             return ExitCode::from(2);
         }
@@ -173,10 +170,7 @@ fn main() -> ExitCode {
 }
 
 fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| format!("thread pool: {e}"))
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| format!("thread pool: {e}"))
 }
 
 /// Reports progress, writes checkpoints, and answers Ctrl-C.
@@ -189,20 +183,15 @@ struct Progress {
     expressions: AtomicUsize,
     start: Instant,
     errors: Mutex<Vec<String>>,
+    writing: Mutex<()>,
     library: Library,
 }
 
 impl Observer for Progress {
     fn iteration(&self, state: &RunState, library: &Library) {
         self.bar.inc(1);
-        let done = self
-            .expressions
-            .fetch_add(state.log.last().map_or(0, |_| 1), Ordering::Relaxed)
-            + 1;
-        let per_iteration = state
-            .log
-            .last()
-            .map_or(0, |l| l.expressions / l.iteration.max(1));
+        let done = self.expressions.fetch_add(state.log.last().map_or(0, |_| 1), Ordering::Relaxed) + 1;
+        let per_iteration = state.log.last().map_or(0, |l| l.expressions / l.iteration.max(1));
         let rate = (done * per_iteration) as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
         if let Some(best) = state.best() {
             let formula = dsp_codegen::infix::print(&library.expr(&best.tokens));
@@ -214,16 +203,17 @@ impl Observer for Progress {
     }
 
     fn checkpoint(&self, state: &RunState) {
-        let mut states = self.states.lock().unwrap_or_else(|e| e.into_inner());
-        states[state.restart] = Some(state.clone());
-        let all: Vec<RunState> = states.iter().flatten().cloned().collect();
+        let all: Vec<RunState> = {
+            let mut states = self.states.lock().unwrap_or_else(|e| e.into_inner());
+            states[state.restart] = Some(state.clone());
+            states.iter().flatten().cloned().collect()
+        };
+        // One writer at a time, without holding up the other restarts' progress reports.
+        let _writing = self.writing.lock().unwrap_or_else(|e| e.into_inner());
         if let Err(e) = output::write_checkpoint(&self.out, &all)
-            .and_then(|()| output::write_records(&self.out, &all, &self.library))
+            .and_then(|()| output::write_records(&self.out, &all, &self.library, false))
         {
-            self.errors
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .push(e);
+            self.errors.lock().unwrap_or_else(|e| e.into_inner()).push(e);
         }
     }
 
@@ -238,23 +228,15 @@ fn search(args: SearchArgs) -> Result<(), String> {
     let (env_id, out, mut config, resumed) = match &args.resume {
         Some(dir) => {
             let (env_id, config) = output::read_config(dir)?;
-            (
-                env_id,
-                dir.clone(),
-                config,
-                Some(output::read_checkpoint(dir)?),
-            )
+            (env_id, dir.clone(), config, Some(output::read_checkpoint(dir)?))
         }
         None => {
             let env_id = args.env.clone().unwrap_or_default();
             env::lookup(&env_id).map_err(|e| e.to_string())?;
             let mut config = SearchConfig::for_env(&env_id);
             if let Some(path) = &args.config {
-                let text = std::fs::read_to_string(path)
-                    .map_err(|e| format!("{}: {e}", path.display()))?;
-                config = config
-                    .merge_json(&text)
-                    .map_err(|e| format!("{}: {e}", path.display()))?;
+                let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+                config = config.merge_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
             }
             (env_id, args.out.clone().unwrap_or_default(), config, None)
         }
@@ -296,10 +278,7 @@ fn search(args: SearchArgs) -> Result<(), String> {
     })
     .map_err(|e| format!("Ctrl-C handler: {e}"))?;
 
-    let total: usize = states
-        .iter()
-        .map(|s| config.iterations() - s.iteration.min(config.iterations()))
-        .sum();
+    let total: usize = states.iter().map(|s| config.iterations() - s.iteration.min(config.iterations())).sum();
     let bar = ProgressBar::new(total as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} it  {msg}")
@@ -313,6 +292,7 @@ fn search(args: SearchArgs) -> Result<(), String> {
         expressions: AtomicUsize::new(0),
         start: Instant::now(),
         errors: Mutex::new(Vec::new()),
+        writing: Mutex::new(()),
         library: search.library.clone(),
     };
     // Threads are how the search runs, not what it finds: they are not part of the config.
@@ -320,30 +300,21 @@ fn search(args: SearchArgs) -> Result<(), String> {
     let started = Instant::now();
     pool.install(|| search.run(&mut states, &progress));
     progress.bar.finish_and_clear();
-    if let Some(e) = progress
-        .errors
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .first()
-    {
+    if let Some(e) = progress.errors.lock().unwrap_or_else(|e| e.into_inner()).first() {
         return Err(e.clone());
     }
     output::write_checkpoint(&out, &states)?;
-    output::write_records(&out, &states, &search.library)?;
+    output::write_records(&out, &states, &search.library, true)?;
 
     if interrupted.load(Ordering::Relaxed) {
-        let (_, best) = search
-            .best(&states)
-            .ok_or("interrupted before any expression was evaluated")?;
+        let (_, best) = search.best(&states).ok_or("interrupted before any expression was evaluated")?;
         let mut policy = search.policy(&best.tokens);
         policy.provenance = Some(dsp_codegen::Provenance {
             dsp_version: env!("CARGO_PKG_VERSION").into(),
             seed: Some(config.seed),
             train_reward: Some(best.reward),
             config: serde_json::to_value(&config).ok(),
-            extra: [("interrupted".to_string(), serde_json::Value::Bool(true))]
-                .into_iter()
-                .collect(),
+            extra: [("interrupted".to_string(), serde_json::Value::Bool(true))].into_iter().collect(),
             ..Default::default()
         });
         output::write_text(&out.join("policy.json"), &policy.to_json())?;
@@ -354,15 +325,11 @@ fn search(args: SearchArgs) -> Result<(), String> {
         );
         return Ok(());
     }
-    let finished = pool
-        .install(|| search.finish(&states))
-        .map_err(|e| e.to_string())?;
+    let finished = pool.install(|| search.finish(&states)).map_err(|e| e.to_string())?;
     let mut policy = finished.policy;
     if let Some(p) = policy.provenance.as_mut() {
-        p.extra.insert(
-            "wall_seconds".into(),
-            serde_json::json!((started.elapsed().as_secs_f64() * 10.0).round() / 10.0),
-        );
+        p.extra
+            .insert("wall_seconds".into(), serde_json::json!((started.elapsed().as_secs_f64() * 10.0).round() / 10.0));
         if let Ok(now) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
             p.extra.insert("created_unix".into(), now.as_secs().into());
         }
@@ -370,10 +337,7 @@ fn search(args: SearchArgs) -> Result<(), String> {
     output::write_text(&out.join("policy.json"), &policy.to_json())?;
     let formula = policy.formulas()[0].clone();
     println!("a = {formula}");
-    println!(
-        "found      {}",
-        dsp_codegen::infix::print(&search.library.expr(&finished.found.tokens))
-    );
+    println!("found      {}", dsp_codegen::infix::print(&search.library.expr(&finished.found.tokens)));
     println!(
         "train reward {:.3} (restart {}), held-out mean over {} episodes {:.3} (std {:.3}){}",
         finished.found.reward,
@@ -382,10 +346,7 @@ fn search(args: SearchArgs) -> Result<(), String> {
         finished.heldout_after.mean,
         finished.heldout_after.std,
         if finished.optimization.as_ref().is_some_and(|o| o.improved) {
-            format!(
-                ", {:.3} before constant optimization",
-                finished.heldout_before.mean
-            )
+            format!(", {:.3} before constant optimization", finished.heldout_before.mean)
         } else {
             String::new()
         }
@@ -402,25 +363,18 @@ fn load_policy(
 ) -> Result<(PolicyFile, String), String> {
     if let Some(path) = path {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let policy =
-            PolicyFile::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let policy = PolicyFile::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
         let env_id = match (env_override, &policy.env) {
             (Some(e), _) => e.to_string(),
             (None, Some(e)) => e.clone(),
             (None, None) => {
-                return Err(format!(
-                    "{}: the policy names no environment; give --env",
-                    path.display()
-                ));
+                return Err(format!("{}: the policy names no environment; give --env", path.display()));
             }
         };
         return Ok((policy, env_id));
     }
     let env_id = env_override.unwrap_or_default().to_string();
-    let spec = env::make(&env_id)
-        .map_err(|e| e.to_string())?
-        .spec()
-        .clone();
+    let spec = env::make(&env_id).map_err(|e| e.to_string())?.spec().clone();
     if exprs.len() != spec.action_size() {
         return Err(format!(
             "{} has {} action dimensions: give --expr once for each",
@@ -436,13 +390,8 @@ fn load_policy(
                 .map_err(|e| format!("--expr {} {text:?}: {e}", i + 1))
         })
         .collect::<Result<Vec<Expr>, String>>()?;
-    let policy = PolicyFile::new(
-        Some(spec.qualified_id()),
-        spec.observation_size,
-        spec.action_bounds.clone(),
-        actions,
-    )
-    .map_err(|e| e.to_string())?;
+    let policy = PolicyFile::new(Some(spec.qualified_id()), spec.observation_size, spec.action_bounds.clone(), actions)
+        .map_err(|e| e.to_string())?;
     Ok((policy, env_id))
 }
 
@@ -452,14 +401,9 @@ fn eval(args: EvalArgs) -> Result<(), String> {
     if args.episodes == 0 {
         return Err("--episodes: must be at least 1".into());
     }
-    let stats: ReturnStats = evaluate::evaluate(
-        &policy,
-        &registration,
-        args.first_seed,
-        args.episodes,
-        args.precision.float(),
-    )
-    .map_err(|e| e.to_string())?;
+    let stats: ReturnStats =
+        evaluate::evaluate(&policy, &registration, args.first_seed, args.episodes, args.precision.float())
+            .map_err(|e| e.to_string())?;
     if args.json {
         let json = serde_json::json!({
             "env": registration.qualified_id(),
@@ -513,29 +457,16 @@ fn rollout(args: RolloutArgs) -> Result<(), String> {
         for v in obs.iter().chain(act) {
             csv.push_str(&format!(",{v:?}"));
         }
-        csv.push_str(&format!(
-            ",{:?},{},{}\n",
-            step.reward, step.terminated, step.truncated
-        ));
+        csv.push_str(&format!(",{:?},{},{}\n", step.reward, step.terminated, step.truncated));
     };
     let episode = match float {
         FloatType::F32 => {
             let p = dsp_runtime::Policy::<f32>::decode(&bytes).map_err(|e| e.to_string())?;
-            run_episode(
-                env.as_mut(),
-                &mut RuntimeController::new(p),
-                args.seed,
-                &mut record,
-            )
+            run_episode(env.as_mut(), &mut RuntimeController::new(p), args.seed, &mut record)
         }
         FloatType::F64 => {
             let p = dsp_runtime::Policy::<f64>::decode(&bytes).map_err(|e| e.to_string())?;
-            run_episode(
-                env.as_mut(),
-                &mut RuntimeController::new(p),
-                args.seed,
-                &mut record,
-            )
+            run_episode(env.as_mut(), &mut RuntimeController::new(p), args.seed, &mut record)
         }
     };
     output::write_text(&args.csv, &csv)?;
@@ -543,30 +474,19 @@ fn rollout(args: RolloutArgs) -> Result<(), String> {
         "{} steps, return {:.3}{}; wrote {}",
         episode.steps,
         episode.total_reward,
-        if episode.terminated {
-            ", terminated"
-        } else {
-            ""
-        },
+        if episode.terminated { ", terminated" } else { "" },
         args.csv.display()
     );
     Ok(())
 }
 
 fn envs() {
-    println!(
-        "{:<40} {:>4} {:>8} {:>6}  {:<11} summary",
-        "id", "obs", "actions", "steps", "reference"
-    );
+    println!("{:<40} {:>4} {:>8} {:>6}  {:<11} summary", "id", "obs", "actions", "steps", "reference");
     for r in env::registry() {
         match r.make() {
             Some(e) => {
                 let s = e.spec();
-                let bounds: Vec<String> = s
-                    .action_bounds
-                    .iter()
-                    .map(|(lo, hi)| format!("[{lo}, {hi}]"))
-                    .collect();
+                let bounds: Vec<String> = s.action_bounds.iter().map(|(lo, hi)| format!("[{lo}, {hi}]")).collect();
                 println!(
                     "{:<40} {:>4} {:>8} {:>6}  {:<11} {}; actions in {}",
                     r.qualified_id(),
@@ -578,11 +498,7 @@ fn envs() {
                     bounds.join(" ")
                 );
             }
-            None => println!(
-                "{:<40} (needs `--features {}`)",
-                r.qualified_id(),
-                r.feature.unwrap_or("?")
-            ),
+            None => println!("{:<40} (needs `--features {}`)", r.qualified_id(), r.feature.unwrap_or("?")),
         }
     }
 }

@@ -42,20 +42,16 @@ struct ConfigFile {
 }
 
 pub fn write_config(dir: &Path, env: &str, config: &SearchConfig) -> Result<(), String> {
-    let text = serde_json::to_string_pretty(&ConfigFile {
-        env: env.to_string(),
-        config: config.clone(),
-    })
-    .map_err(|e| e.to_string())?;
+    let text = serde_json::to_string_pretty(&ConfigFile { env: env.to_string(), config: config.clone() })
+        .map_err(|e| e.to_string())?;
     write_text(&dir.join("config.json"), &format!("{text}\n"))
 }
 
 pub fn read_config(dir: &Path) -> Result<(String, SearchConfig), String> {
     let path = dir.join("config.json");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| format!("{}: {e} (is this a search directory?)", path.display()))?;
-    let file: ConfigFile =
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| format!("{}: {e} (is this a search directory?)", path.display()))?;
+    let file: ConfigFile = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((file.env, file.config))
 }
 
@@ -66,25 +62,18 @@ struct Checkpoint {
 }
 
 pub fn write_checkpoint(dir: &Path, states: &[RunState]) -> Result<(), String> {
-    let bytes = postcard::to_stdvec(&Checkpoint {
-        format: CHECKPOINT_FORMAT.into(),
-        states: states.to_vec(),
-    })
-    .map_err(|e| format!("checkpoint: {e}"))?;
+    let bytes = postcard::to_stdvec(&Checkpoint { format: CHECKPOINT_FORMAT.into(), states: states.to_vec() })
+        .map_err(|e| format!("checkpoint: {e}"))?;
     write_bytes(&dir.join("checkpoint.bin"), &bytes)
 }
 
 pub fn read_checkpoint(dir: &Path) -> Result<Vec<RunState>, String> {
     let path = dir.join("checkpoint.bin");
     let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let checkpoint: Checkpoint = postcard::from_bytes(&bytes)
-        .map_err(|e| format!("{}: not a dsp checkpoint ({e})", path.display()))?;
+    let checkpoint: Checkpoint =
+        postcard::from_bytes(&bytes).map_err(|e| format!("{}: not a dsp checkpoint ({e})", path.display()))?;
     if checkpoint.format != CHECKPOINT_FORMAT {
-        return Err(format!(
-            "{}: format {:?}, expected {CHECKPOINT_FORMAT:?}",
-            path.display(),
-            checkpoint.format
-        ));
+        return Err(format!("{}: format {:?}, expected {CHECKPOINT_FORMAT:?}", path.display(), checkpoint.format));
     }
     let mut states = checkpoint.states;
     states.sort_by_key(|s| s.restart);
@@ -92,15 +81,12 @@ pub fn read_checkpoint(dir: &Path) -> Result<Vec<RunState>, String> {
 }
 
 fn csv_field(text: &str) -> String {
-    if text.contains([',', '"', '\n']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_string()
-    }
+    if text.contains([',', '"', '\n']) { format!("\"{}\"", text.replace('"', "\"\"")) } else { text.to_string() }
 }
 
-/// `log.csv`, `hall_of_fame.csv` and `training.png` from the restarts' states.
-pub fn write_records(dir: &Path, states: &[RunState], library: &Library) -> Result<(), String> {
+/// `log.csv` and `hall_of_fame.csv` from the restarts' states, and `training.png` if `plot`
+/// (rendering it is the slow part, so checkpoints skip it).
+pub fn write_records(dir: &Path, states: &[RunState], library: &Library, plot: bool) -> Result<(), String> {
     let mut log = String::from(
         "restart,iteration,expressions,best,quantile,mean,screened,entropy,mean_length,unique,evaluated,seconds\n",
     );
@@ -140,15 +126,14 @@ pub fn write_records(dir: &Path, states: &[RunState], library: &Library) -> Resu
         }
     }
     write_text(&dir.join("hall_of_fame.csv"), &hall)?;
+    if !plot {
+        return Ok(());
+    }
     let series: Vec<dsp_train::plot::Series> = states
         .iter()
         .flat_map(|s| {
             let points = |f: fn(&dsp_train::search::run::IterationLog) -> f64| {
-                s.log
-                    .iter()
-                    .map(|l| (l.expressions as f64, f(l)))
-                    .filter(|p| p.1.is_finite())
-                    .collect::<Vec<_>>()
+                s.log.iter().map(|l| (l.expressions as f64, f(l))).filter(|p| p.1.is_finite()).collect::<Vec<_>>()
             };
             [
                 dsp_train::plot::Series {

@@ -28,14 +28,8 @@ const RIGHT: usize = 190;
 const TOP: usize = 20;
 const BOTTOM: usize = 60;
 
-const PALETTE: [[u8; 3]; 6] = [
-    [31, 119, 180],
-    [214, 39, 40],
-    [44, 160, 44],
-    [148, 103, 189],
-    [255, 127, 14],
-    [23, 190, 207],
-];
+const PALETTE: [[u8; 3]; 6] =
+    [[31, 119, 180], [214, 39, 40], [44, 160, 44], [148, 103, 189], [255, 127, 14], [23, 190, 207]];
 
 struct Canvas {
     pixels: Vec<u8>,
@@ -43,9 +37,7 @@ struct Canvas {
 
 impl Canvas {
     fn new() -> Canvas {
-        Canvas {
-            pixels: vec![255; WIDTH * HEIGHT * 3],
-        }
+        Canvas { pixels: vec![255; WIDTH * HEIGHT * 3] }
     }
 
     fn set(&mut self, x: i64, y: i64, color: [u8; 3]) {
@@ -88,11 +80,7 @@ impl Canvas {
                 for col in 0..5 {
                     if bits & (0b10000 >> col) != 0 {
                         for (ox, oy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                            self.set(
-                                x + (k as i64) * 12 + col * 2 + ox,
-                                y + row as i64 * 2 + oy,
-                                color,
-                            );
+                            self.set(x + (k as i64) * 12 + col * 2 + ox, y + row as i64 * 2 + oy, color);
                         }
                     }
                 }
@@ -154,12 +142,7 @@ fn tick_label(v: f64, step: f64) -> String {
 pub fn line_chart(x_label: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
     let mut canvas = Canvas::new();
     let all = series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for &(x, y) in all {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -179,10 +162,7 @@ pub fn line_chart(x_label: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
     }
     let pad = (y1 - y0) * 0.05;
     (y0, y1) = (y0 - pad, y1 + pad);
-    let (pw, ph) = (
-        (WIDTH - LEFT - RIGHT) as f64,
-        (HEIGHT - TOP - BOTTOM) as f64,
-    );
+    let (pw, ph) = ((WIDTH - LEFT - RIGHT) as f64, (HEIGHT - TOP - BOTTOM) as f64);
     let px = |x: f64| LEFT as i64 + ((x - x0) / (x1 - x0) * pw).round() as i64;
     let py = |y: f64| TOP as i64 + ((y1 - y) / (y1 - y0) * ph).round() as i64;
     let axis = [60, 60, 60];
@@ -191,57 +171,27 @@ pub fn line_chart(x_label: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
     let ystep = nice_step(y1 - y0, 6.0);
     let mut y = (y0 / ystep).ceil() * ystep;
     while y <= y1 {
-        canvas.line(
-            (LEFT as i64, py(y)),
-            ((WIDTH - RIGHT) as i64, py(y)),
-            grid,
-            false,
-        );
+        canvas.line((LEFT as i64, py(y)), ((WIDTH - RIGHT) as i64, py(y)), grid, false);
         let label = tick_label(y, ystep);
-        canvas.text(
-            LEFT as i64 - 8 - text_width(&label),
-            py(y) - 7,
-            &label,
-            axis,
-        );
+        canvas.text(LEFT as i64 - 8 - text_width(&label), py(y) - 7, &label, axis);
         y += ystep;
     }
     let xstep = nice_step(x1 - x0, 6.0);
     let mut x = (x0 / xstep).ceil() * xstep;
     while x <= x1 {
-        canvas.line(
-            (px(x), TOP as i64),
-            (px(x), (HEIGHT - BOTTOM) as i64),
-            grid,
-            false,
-        );
+        canvas.line((px(x), TOP as i64), (px(x), (HEIGHT - BOTTOM) as i64), grid, false);
         let label = tick_label(x, xstep);
-        canvas.text(
-            px(x) - text_width(&label) / 2,
-            (HEIGHT - BOTTOM) as i64 + 8,
-            &label,
-            axis,
-        );
+        canvas.text(px(x) - text_width(&label) / 2, (HEIGHT - BOTTOM) as i64 + 8, &label, axis);
         x += xstep;
     }
-    canvas.line(
-        (LEFT as i64, TOP as i64),
-        (LEFT as i64, (HEIGHT - BOTTOM) as i64),
-        axis,
-        false,
-    );
+    canvas.line((LEFT as i64, TOP as i64), (LEFT as i64, (HEIGHT - BOTTOM) as i64), axis, false);
     canvas.line(
         (LEFT as i64, (HEIGHT - BOTTOM) as i64),
         ((WIDTH - RIGHT) as i64, (HEIGHT - BOTTOM) as i64),
         axis,
         false,
     );
-    canvas.text(
-        LEFT as i64 + (pw as i64 - text_width(x_label)) / 2,
-        HEIGHT as i64 - 26,
-        x_label,
-        axis,
-    );
+    canvas.text(LEFT as i64 + (pw as i64 - text_width(x_label)) / 2, HEIGHT as i64 - 26, x_label, axis);
     canvas.text(8, TOP as i64, y_label, axis);
     // Lines and legend.
     for (k, s) in series.iter().enumerate() {
@@ -251,21 +201,11 @@ pub fn line_chart(x_label: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
             Style::Faint => base.map(|c| (c as u16 + 2 * 255).div_euclid(3) as u8),
         };
         for w in s.points.windows(2) {
-            canvas.line(
-                (px(w[0].0), py(w[0].1)),
-                (px(w[1].0), py(w[1].1)),
-                color,
-                s.style == Style::Solid,
-            );
+            canvas.line((px(w[0].0), py(w[0].1)), (px(w[1].0), py(w[1].1)), color, s.style == Style::Solid);
         }
         let ly = TOP as i64 + 10 + k as i64 * 22;
         let lx = (WIDTH - RIGHT) as i64 + 14;
-        canvas.line(
-            (lx, ly + 7),
-            (lx + 24, ly + 7),
-            color,
-            s.style == Style::Solid,
-        );
+        canvas.line((lx, ly + 7), (lx + 24, ly + 7), color, s.style == Style::Solid);
         canvas.text(lx + 32, ly, &s.label, axis);
     }
     canvas.png()

@@ -41,11 +41,7 @@ impl<T: Precision> Controller for RuntimeController<'_, T> {
             *o = T::from_f64(v);
         }
         // Sizes were fixed at construction from the same policy: this cannot fail.
-        if self
-            .policy
-            .act(&self.obs, &mut self.act, &mut self.scratch)
-            .is_ok()
-        {
+        if self.policy.act(&self.obs, &mut self.act, &mut self.scratch).is_ok() {
             for (a, &v) in action.iter_mut().zip(&self.act) {
                 *a = v.to_f64();
             }
@@ -85,21 +81,14 @@ pub fn run_episode(
         t += 1;
         std::mem::swap(&mut obs, &mut next);
         if step.done() {
-            return Episode {
-                total_reward: total,
-                steps: t,
-                terminated: step.terminated,
-            };
+            return Episode { total_reward: total, steps: t, terminated: step.terminated };
         }
     }
 }
 
 /// The mean return of `controller` over episodes from `seeds`.
 pub fn mean_return(env: &mut dyn Env, controller: &mut dyn Controller, seeds: &[u64]) -> f64 {
-    let total: f64 = seeds
-        .iter()
-        .map(|&s| run_episode(env, controller, s, |_, _, _, _, _| {}).total_reward)
-        .sum();
+    let total: f64 = seeds.iter().map(|&s| run_episode(env, controller, s, |_, _, _, _, _| {}).total_reward).sum();
     total / seeds.len() as f64
 }
 

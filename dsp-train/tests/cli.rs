@@ -5,10 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn dsp_train(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dsp-train"))
-        .args(args)
-        .output()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_dsp-train")).args(args).output().unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -62,24 +59,15 @@ fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {
     let out = search(dir.path(), "run", &[]);
     assert!(out.status.success(), "{}", stderr(&out));
     let run = dir.path().join("run");
-    for file in [
-        "policy.json",
-        "config.json",
-        "log.csv",
-        "hall_of_fame.csv",
-        "training.png",
-        "checkpoint.bin",
-    ] {
+    for file in ["policy.json", "config.json", "log.csv", "hall_of_fame.csv", "training.png", "checkpoint.bin"] {
         assert!(run.join(file).exists(), "{file} missing");
     }
-    assert!(
-        std::fs::read(run.join("training.png"))
-            .unwrap()
-            .starts_with(b"\x89PNG")
-    );
+    assert!(std::fs::read(run.join("training.png")).unwrap().starts_with(b"\x89PNG"));
     let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
     assert_eq!(log.lines().count(), 1 + 2 * 2, "{log}");
-    assert!(log.starts_with("restart,iteration,expressions,best,quantile,mean,screened,entropy,mean_length,unique,evaluated,seconds"));
+    assert!(log.starts_with(
+        "restart,iteration,expressions,best,quantile,mean,screened,entropy,mean_length,unique,evaluated,seconds"
+    ));
 
     let text = std::fs::read_to_string(run.join("policy.json")).unwrap();
     let policy = dsp_codegen::PolicyFile::from_json(&text).unwrap();
@@ -88,39 +76,17 @@ fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {
     assert_eq!(provenance.heldout.as_ref().unwrap().episodes, 20);
 
     // The evaluation CLI reproduces the held-out figure recorded in the provenance.
-    let eval = dsp_train(&[
-        "eval",
-        run.join("policy.json").to_str().unwrap(),
-        "--episodes",
-        "20",
-        "--json",
-    ]);
+    let eval = dsp_train(&["eval", run.join("policy.json").to_str().unwrap(), "--episodes", "20", "--json"]);
     assert!(eval.status.success(), "{}", stderr(&eval));
     let stats: serde_json::Value = serde_json::from_str(stdout(&eval).trim()).unwrap();
-    assert_eq!(
-        stats["mean"].as_f64().unwrap().to_bits(),
-        provenance.heldout.unwrap().mean.to_bits()
-    );
-    let f32_eval = dsp_train(&[
-        "eval",
-        run.join("policy.json").to_str().unwrap(),
-        "--episodes",
-        "20",
-        "--precision",
-        "f32",
-    ]);
-    assert!(
-        f32_eval.status.success() && stdout(&f32_eval).contains("f32: 20 episodes"),
-        "{}",
-        stdout(&f32_eval)
-    );
+    assert_eq!(stats["mean"].as_f64().unwrap().to_bits(), provenance.heldout.unwrap().mean.to_bits());
+    let f32_eval =
+        dsp_train(&["eval", run.join("policy.json").to_str().unwrap(), "--episodes", "20", "--precision", "f32"]);
+    assert!(f32_eval.status.success() && stdout(&f32_eval).contains("f32: 20 episodes"), "{}", stdout(&f32_eval));
 
     // Codegen reads what the trainer wrote.
     let c = dsp_codegen::emit_c(&policy, &dsp_codegen::COptions::default()).unwrap();
-    assert!(
-        c.header
-            .contains("void policy_act(const float obs[3], float act[1]);")
-    );
+    assert!(c.header.contains("void policy_act(const float obs[3], float act[1]);"));
     assert!(dsp_codegen::emit_rust(&policy, &dsp_codegen::RustOptions::default()).is_ok());
     assert!(policy.to_bytecode::<f32>().is_ok());
 
@@ -143,48 +109,20 @@ fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {
 #[test]
 fn the_policy_does_not_depend_on_the_thread_count() {
     let dir = tempfile::tempdir().unwrap();
-    assert!(
-        search(dir.path(), "one", &["--threads", "1"])
-            .status
-            .success()
-    );
-    assert!(
-        search(dir.path(), "two", &["--threads", "2"])
-            .status
-            .success()
-    );
-    assert_eq!(
-        timeless(&dir.path().join("one/policy.json")),
-        timeless(&dir.path().join("two/policy.json"))
-    );
+    assert!(search(dir.path(), "one", &["--threads", "1"]).status.success());
+    assert!(search(dir.path(), "two", &["--threads", "2"]).status.success());
+    assert_eq!(timeless(&dir.path().join("one/policy.json")), timeless(&dir.path().join("two/policy.json")));
 }
 
 #[test]
 fn a_resumed_search_ends_where_an_uninterrupted_one_does() {
     let dir = tempfile::tempdir().unwrap();
-    assert!(
-        search(dir.path(), "whole", &["--budget", "600"])
-            .status
-            .success()
-    );
-    assert!(
-        search(dir.path(), "parts", &["--budget", "200"])
-            .status
-            .success()
-    );
+    assert!(search(dir.path(), "whole", &["--budget", "600"]).status.success());
+    assert!(search(dir.path(), "parts", &["--budget", "200"]).status.success());
     let parts = dir.path().join("parts");
-    let resumed = dsp_train(&[
-        "search",
-        "--resume",
-        parts.to_str().unwrap(),
-        "--budget",
-        "600",
-    ]);
+    let resumed = dsp_train(&["search", "--resume", parts.to_str().unwrap(), "--budget", "600"]);
     assert!(resumed.status.success(), "{}", stderr(&resumed));
-    assert_eq!(
-        timeless(&dir.path().join("whole/policy.json")),
-        timeless(&parts.join("policy.json"))
-    );
+    assert_eq!(timeless(&dir.path().join("whole/policy.json")), timeless(&parts.join("policy.json")));
 }
 
 #[test]
@@ -215,10 +153,7 @@ fn ctrl_c_keeps_the_best_policy_so_far_and_a_checkpoint() {
         assert!(start.elapsed().as_secs() < 60, "no checkpoint appeared");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(status.success());
     let output = child.wait_with_output().unwrap();
     assert!(output.status.success(), "{}", stderr(&output));
@@ -242,35 +177,16 @@ fn envs_lists_every_environment_with_its_sizes() {
         "LunarLanderContinuous-v2",
         "BipedalWalker-v3",
     ] {
-        assert!(
-            text.lines().any(|l| l.starts_with(id)),
-            "{id} missing from:\n{text}"
-        );
+        assert!(text.lines().any(|l| l.starts_with(id)), "{id} missing from:\n{text}");
     }
-    assert!(
-        text.lines()
-            .any(|l| l.starts_with("Pendulum-v0") && l.contains("[-2, 2]")),
-        "{text}"
-    );
+    assert!(text.lines().any(|l| l.starts_with("Pendulum-v0") && l.contains("[-2, 2]")), "{text}");
 }
 
 #[test]
 fn eval_takes_expressions_too() {
-    let out = dsp_train(&[
-        "eval",
-        "--env",
-        "Pendulum-v0",
-        "--expr",
-        "-2*s2 - (8*s2 + 2*s3)/s1",
-        "--episodes",
-        "10",
-    ]);
+    let out = dsp_train(&["eval", "--env", "Pendulum-v0", "--expr", "-2*s2 - (8*s2 + 2*s3)/s1", "--episodes", "10"]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(
-        stdout(&out).contains("a1 = -2*s2 - (8*s2 + 2*s3)/s1"),
-        "{}",
-        stdout(&out)
-    );
+    assert!(stdout(&out).contains("a1 = -2*s2 - (8*s2 + 2*s3)/s1"), "{}", stdout(&out));
 }
 
 #[test]
@@ -285,14 +201,8 @@ fn errors_are_one_line_with_a_non_zero_exit() {
     let bad_key = write("bad_key.json", r#"{"batch_sise": 10}"#);
     let bad_value = write("bad_value.json", r#"{"epsilon": 2}"#);
     let bad_type = write("bad_type.json", r#"{"prior": {"max_length": "long"}}"#);
-    let cartpole = write(
-        "cartpole.json",
-        r#"{"env": "CartPoleContinuous-v0", "actions": [{"infix": "10*s3 + s4"}]}"#,
-    );
-    let broken = write(
-        "broken.json",
-        r#"{"env": "Pendulum-v0", "actions": [{"infix": "s1 +"}]}"#,
-    );
+    let cartpole = write("cartpole.json", r#"{"env": "CartPoleContinuous-v0", "actions": [{"infix": "10*s3 + s4"}]}"#);
+    let broken = write("broken.json", r#"{"env": "Pendulum-v0", "actions": [{"infix": "s1 +"}]}"#);
     let file_in_the_way = write("file", "");
     let out = d.join("out").to_string_lossy().into_owned();
     let blocked = format!("{file_in_the_way}/sub");
@@ -302,50 +212,20 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             "dsp-train: unknown environment \"Nope-v0\"; known: CartPoleContinuous-v0, ",
         ),
         (
-            vec![
-                "search",
-                "--env",
-                "Pendulum-v0",
-                "--out",
-                &out,
-                "--config",
-                &bad_key,
-            ],
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &bad_key],
             "bad_key.json: batch_sise: unknown key; known keys here: seed, restarts, budget, batch_size",
         ),
         (
-            vec![
-                "search",
-                "--env",
-                "Pendulum-v0",
-                "--out",
-                &out,
-                "--config",
-                &bad_value,
-            ],
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &bad_value],
             "dsp-train: config: epsilon: 2: must be in (0, 1]",
         ),
         (
-            vec![
-                "search",
-                "--env",
-                "Pendulum-v0",
-                "--out",
-                &out,
-                "--config",
-                &bad_type,
-            ],
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &bad_type],
             "bad_type.json: prior.max_length: invalid type: string \"long\"",
         ),
-        (
-            vec!["search", "--env", "Pendulum-v0", "--out", &blocked],
-            "file/sub",
-        ),
+        (vec!["search", "--env", "Pendulum-v0", "--out", &blocked], "file/sub"),
         (vec!["search", "--env", "Pendulum-v0"], "required"),
-        (
-            vec!["search", "--frobnicate"],
-            "dsp-train: unexpected argument '--frobnicate' found (see --help)",
-        ),
+        (vec!["search", "--frobnicate"], "dsp-train: unexpected argument '--frobnicate' found (see --help)"),
         (
             vec!["eval", &cartpole, "--env", "Pendulum-v0"],
             "the policy reads 4 inputs and writes 1 actions; Pendulum-v0 has 3 observations and 1 actions",
@@ -355,29 +235,15 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             "broken.json: actions[0].infix: at character 4: expression ends where an operand was expected",
         ),
         (
-            vec![
-                "eval",
-                "--env",
-                "Pendulum-v0",
-                "--expr",
-                "s1",
-                "--expr",
-                "s2",
-            ],
+            vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--expr", "s2"],
             "Pendulum-v0 has 1 action dimensions: give --expr once for each",
         ),
         (
             vec!["eval", "--env", "Pendulum-v0", "--expr", "s9"],
             "--expr 1 \"s9\": at character 0: s9: the observation has 3 values",
         ),
-        (
-            vec!["eval", "missing.json"],
-            "missing.json: No such file or directory",
-        ),
-        (
-            vec!["search", "--resume", d.to_str().unwrap()],
-            "config.json: No such file or directory",
-        ),
+        (vec!["eval", "missing.json"], "missing.json: No such file or directory"),
+        (vec!["search", "--resume", d.to_str().unwrap()], "config.json: No such file or directory"),
         (vec!["bench", "--env", "Nope-v0"], "unknown environment"),
     ];
     for (args, message) in cases {
@@ -387,8 +253,5 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         assert_eq!(e.lines().count(), 1, "{args:?}: {e}");
         assert!(e.contains(message), "{args:?}: {e}");
     }
-    assert!(
-        !d.join("out").exists(),
-        "a failed search left an output directory"
-    );
+    assert!(!d.join("out").exists(), "a failed search left an output directory");
 }

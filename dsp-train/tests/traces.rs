@@ -65,10 +65,7 @@ fn replay(trace: &Trace, steps_limit: Option<usize>) -> (usize, Vec<String>) {
     let mut mismatches = Vec::new();
     for ep in &trace.episodes {
         env.reset(ep.seed, &mut obs);
-        let label = format!(
-            "{} {} seed {} ({})",
-            trace.stack, trace.env, ep.seed, ep.driver
-        );
+        let label = format!("{} {} seed {} ({})", trace.stack, trace.env, ep.seed, ep.driver);
         if bits(&obs) != bits(&ep.obs[0]) {
             mismatches.push(format!("{label}: reset obs {obs:?} != {:?}", ep.obs[0]));
             continue;
@@ -123,33 +120,14 @@ macro_rules! exact_trace_test {
             let trace = load($path);
             initial_states_match(&trace);
             let (steps, mismatches) = replay(&trace, None);
-            assert!(
-                mismatches.is_empty(),
-                "{steps} steps replayed; mismatches:\n{}",
-                mismatches.join("\n")
-            );
+            assert!(mismatches.is_empty(), "{steps} steps replayed; mismatches:\n{}", mismatches.join("\n"));
             assert!(steps > 500, "{steps}");
         }
     };
 }
 
-exact_trace_test!(
-    cartpole_continuous_v0_matches_dso,
-    "gym-0.15.4/CartPoleContinuous-v0.json"
-);
-exact_trace_test!(
-    mountain_car_v0_matches_gym_0_15_4,
-    "gym-0.15.4/MountainCarContinuous-v0.json"
-);
-exact_trace_test!(
-    mountain_car_v0_matches_gymnasium,
-    "gymnasium-1/MountainCarContinuous-v0.json"
-);
-exact_trace_test!(
-    pendulum_v0_matches_gym_0_15_4,
-    "gym-0.15.4/Pendulum-v0.json"
-);
-exact_trace_test!(
-    pendulum_v1_matches_gymnasium,
-    "gymnasium-1/Pendulum-v1.json"
-);
+exact_trace_test!(cartpole_continuous_v0_matches_dso, "gym-0.15.4/CartPoleContinuous-v0.json");
+exact_trace_test!(mountain_car_v0_matches_gym_0_15_4, "gym-0.15.4/MountainCarContinuous-v0.json");
+exact_trace_test!(mountain_car_v0_matches_gymnasium, "gymnasium-1/MountainCarContinuous-v0.json");
+exact_trace_test!(pendulum_v0_matches_gym_0_15_4, "gym-0.15.4/Pendulum-v0.json");
+exact_trace_test!(pendulum_v1_matches_gymnasium, "gymnasium-1/Pendulum-v1.json");

@@ -78,10 +78,7 @@ fn bits(v: &[f64]) -> Vec<u64> {
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
 }
 
 /// The initial observation of every seed in `initial_states`: how many are bit-exact, and the
@@ -120,10 +117,7 @@ fn replay_lander(trace: &Trace) -> LanderReplay {
     let mut obs = vec![0.0; env.spec().observation_size];
     let mut replay = LanderReplay::default();
     for ep in &trace.episodes {
-        let label = format!(
-            "{} {} seed {} ({})",
-            trace.stack, trace.env, ep.seed, ep.driver
-        );
+        let label = format!("{} {} seed {} ({})", trace.stack, trace.env, ep.seed, ep.driver);
         env.reset(ep.seed, &mut obs);
         assert_eq!(bits(&obs), bits(&ep.obs[0]), "{label}: reset");
         let mut landed = false;
@@ -135,8 +129,7 @@ fn replay_lander(trace: &Trace) -> LanderReplay {
                 (ep.terminated[t], ep.truncated[t]),
                 "{label} step {t}: flags"
             );
-            let exact =
-                bits(&obs) == bits(want) && step.reward.to_bits() == ep.rewards[t].to_bits();
+            let exact = bits(&obs) == bits(want) && step.reward.to_bits() == ep.rewards[t].to_bits();
             landed |= want[6] == 1.0 || want[7] == 1.0;
             assert!(
                 exact || landed,
@@ -147,29 +140,18 @@ fn replay_lander(trace: &Trace) -> LanderReplay {
             replay.steps += 1;
             replay.exact_steps += usize::from(exact);
             replay.max_obs_diff = replay.max_obs_diff.max(max_abs_diff(&obs, want));
-            replay.max_reward_diff = replay
-                .max_reward_diff
-                .max((step.reward - ep.rewards[t]).abs());
+            replay.max_reward_diff = replay.max_reward_diff.max((step.reward - ep.rewards[t]).abs());
         }
     }
     println!(
         "{} {}: {} steps, {} bit-exact; max |obs diff| {:.3e}, max |reward diff| {:.3e}",
-        trace.stack,
-        trace.env,
-        replay.steps,
-        replay.exact_steps,
-        replay.max_obs_diff,
-        replay.max_reward_diff
+        trace.stack, trace.env, replay.steps, replay.exact_steps, replay.max_obs_diff, replay.max_reward_diff
     );
     replay
 }
 
 /// Runs `policy` closed loop for a full episode; returns (return, length, final step).
-fn run_episode(
-    env: &mut dyn Env,
-    seed: u64,
-    mut policy: impl FnMut(&[f64], usize, &mut [f64]),
-) -> (f64, usize, Step) {
+fn run_episode(env: &mut dyn Env, seed: u64, mut policy: impl FnMut(&[f64], usize, &mut [f64])) -> (f64, usize, Step) {
     let spec = env.spec().clone();
     let mut obs = vec![0.0; spec.observation_size];
     let mut action = vec![0.0; spec.action_size()];
@@ -199,15 +181,9 @@ fn lander_anchor_returns(trace: &Trace) -> LanderReturns {
     let block = &trace.returns[0];
     assert_eq!(block.driver, "anchor");
     let mut env = make(trace);
-    let mut result = LanderReturns {
-        same_length: 0,
-        exact: 0,
-        max_diff: 0.0,
-    };
+    let mut result = LanderReturns { same_length: 0, exact: 0, max_diff: 0.0 };
     for (k, (&want, &length)) in block.returns.iter().zip(&block.lengths).enumerate() {
-        let (total, steps, _) = run_episode(&mut *env, block.first_seed + k as u64, |o, t, a| {
-            policy.act(o, t, a)
-        });
+        let (total, steps, _) = run_episode(&mut *env, block.first_seed + k as u64, |o, t, a| policy.act(o, t, a));
         result.same_length += usize::from(steps == length);
         result.exact += usize::from(total.to_bits() == want.to_bits());
         result.max_diff = result.max_diff.max((total - want).abs());
@@ -282,13 +258,9 @@ fn walker_prefixes(trace: &Trace, tolerance: f64) -> Vec<(usize, usize)> {
             let step = env.step(action, &mut obs);
             let want = &ep.obs[t + 1];
             let reward_diff = (step.reward - ep.rewards[t]).abs();
-            let same_flags =
-                (step.terminated, step.truncated) == (ep.terminated[t], ep.truncated[t]);
-            exact &= same_flags
-                && bits(&obs) == bits(want)
-                && step.reward.to_bits() == ep.rewards[t].to_bits();
-            close &=
-                same_flags && max_abs_diff(&obs, want) <= tolerance && reward_diff <= tolerance;
+            let same_flags = (step.terminated, step.truncated) == (ep.terminated[t], ep.truncated[t]);
+            exact &= same_flags && bits(&obs) == bits(want) && step.reward.to_bits() == ep.rewards[t].to_bits();
+            close &= same_flags && max_abs_diff(&obs, want) <= tolerance && reward_diff <= tolerance;
             exact_steps += usize::from(exact);
             close_steps += usize::from(close);
             if step.done() {
@@ -318,9 +290,7 @@ impl IntSeededRandomState {
         let mut mt = [0u32; 624];
         mt[0] = seed;
         for i in 1..624 {
-            mt[i] = 1_812_433_253u32
-                .wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30))
-                .wrapping_add(i as u32);
+            mt[i] = 1_812_433_253u32.wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30)).wrapping_add(i as u32);
         }
         IntSeededRandomState { mt, pos: 624 }
     }
@@ -386,13 +356,8 @@ fn mean_std(x: &[f64]) -> (f64, f64) {
 
 /// The largest gap between the two empirical distribution functions.
 fn kolmogorov_smirnov(a: &[f64], b: &[f64]) -> f64 {
-    let cdf = |sample: &[f64], x: f64| {
-        sample.iter().filter(|&&v| v <= x).count() as f64 / sample.len() as f64
-    };
-    a.iter()
-        .chain(b)
-        .map(|&x| (cdf(a, x) - cdf(b, x)).abs())
-        .fold(0.0, f64::max)
+    let cdf = |sample: &[f64], x: f64| sample.iter().filter(|&&v| v <= x).count() as f64 / sample.len() as f64;
+    a.iter().chain(b).map(|&x| (cdf(a, x) - cdf(b, x)).abs()).fold(0.0, f64::max)
 }
 
 /// Whether an episode fell. The walker ends early either by falling (-100) or by reaching the
@@ -407,36 +372,22 @@ fn compare(label: &str, native: &[f64], native_falls: usize, reference: &Returns
     let (n, m) = (native.len() as f64, reference.returns.len() as f64);
     let (native_mean, native_std) = mean_std(native);
     let (ref_mean, ref_std) = mean_std(&reference.returns);
-    let welch_t =
-        (native_mean - ref_mean) / (native_std * native_std / n + ref_std * ref_std / m).sqrt();
+    let welch_t = (native_mean - ref_mean) / (native_std * native_std / n + ref_std * ref_std / m).sqrt();
     let ks_d = kolmogorov_smirnov(native, &reference.returns);
     // c(alpha) sqrt((n + m) / (n m)) with c(alpha) = sqrt(-ln(alpha / 2) / 2), alpha = 0.001.
     let alpha: f64 = 0.001;
     let ks_critical = (-(alpha / 2.0).ln() / 2.0).sqrt() * ((n + m) / (n * m)).sqrt();
-    let ref_falls = reference
-        .returns
-        .iter()
-        .zip(&reference.lengths)
-        .filter(|&(&total, &length)| fell(total, length, 1600))
-        .count();
+    let ref_falls =
+        reference.returns.iter().zip(&reference.lengths).filter(|&(&total, &length)| fell(total, length, 1600)).count();
     // Two-proportion z with the pooled fall rate.
     let pooled = (native_falls + ref_falls) as f64 / (n + m);
     let spread = (pooled * (1.0 - pooled) * (1.0 / n + 1.0 / m)).sqrt();
-    let falls_z = if spread > 0.0 {
-        (native_falls as f64 / n - ref_falls as f64 / m) / spread
-    } else {
-        0.0
-    };
+    let falls_z = if spread > 0.0 { (native_falls as f64 / n - ref_falls as f64 / m) / spread } else { 0.0 };
     println!(
         "{label}: native {native_mean:.2} ± {native_std:.2}, reference {ref_mean:.2} ± {ref_std:.2}; \
          Welch t {welch_t:.2}; KS D {ks_d:.3} (critical {ks_critical:.3}); falls {native_falls} vs {ref_falls} (z {falls_z:.2})"
     );
-    Comparison {
-        welch_t,
-        ks_d,
-        ks_critical,
-        falls_z,
-    }
+    Comparison { welch_t, ks_d, ks_critical, falls_z }
 }
 
 /// Runs the recorded drivers natively over the returns blocks' seeds, full episodes, and
@@ -451,10 +402,7 @@ fn walker_returns_match(trace: &Trace) {
         for k in 0..block.returns.len() as u64 {
             let seed = block.first_seed + k;
             let mut rng = IntSeededRandomState::new(RANDOM_DRIVER_SEED_OFFSET + seed as u32);
-            let (total, length, last) = run_episode(&mut *env, seed, |obs, t, action| match block
-                .driver
-                .as_str()
-            {
+            let (total, length, last) = run_episode(&mut *env, seed, |obs, t, action| match block.driver.as_str() {
                 "anchor" => policy.act(obs, t, action),
                 "random" => rng.uniform(&spec.action_bounds, action),
                 other => panic!("unknown driver {other}"),
@@ -479,10 +427,7 @@ fn bipedal_walker_v2_follows_gym_0_15_4() {
     // Measured: seeds 2 and 4 bit-exact; the others sub-step an impact in reset's step and
     // differ by at most 2.24e-7.
     let (exact, max_diff) = initial_states(&trace);
-    assert!(
-        exact >= 2 && max_diff <= 2.3e-7,
-        "{exact} exact, {max_diff:e}"
-    );
+    assert!(exact >= 2 && max_diff <= 2.3e-7, "{exact} exact, {max_diff:e}");
     // Measured (anchor seeds 0, 1, 2, random seed 0): no step bit-exact, the first
     // 45 / 96 / 84 / 67 steps within 1e-4.
     for (_, close) in walker_prefixes(&trace, 1e-4) {
@@ -497,10 +442,7 @@ fn bipedal_walker_v3_follows_gymnasium() {
     let trace = load("gymnasium-1/BipedalWalker-v3.json");
     // Measured: seeds 2 and 1000000 bit-exact, the others within 1.2e-7.
     let (exact, max_diff) = initial_states(&trace);
-    assert!(
-        exact >= 2 && max_diff <= 1.2e-7,
-        "{exact} exact, {max_diff:e}"
-    );
+    assert!(exact >= 2 && max_diff <= 1.2e-7, "{exact} exact, {max_diff:e}");
     // Measured (anchor seeds 0, 1, 2, random seed 0): no step bit-exact, the first
     // 92 / 66 / 59 / 200 steps within 1e-4.
     for (_, close) in walker_prefixes(&trace, 1e-4) {

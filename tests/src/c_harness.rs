@@ -29,51 +29,27 @@ pub type ActionBits = Vec<Vec<Vec<u64>>>;
 
 /// Generates C for every policy, compiles everything with `gcc STRICT_FLAGS -O2` against the
 /// platform's libm, runs it on `observations[i]` for policy `i` and returns the actions' bits.
-pub fn run(
-    policies: &[PolicyFile],
-    observations: &[Vec<Vec<f64>>],
-    float: FloatType,
-) -> Result<ActionBits, String> {
+pub fn run(policies: &[PolicyFile], observations: &[Vec<Vec<f64>>], float: FloatType) -> Result<ActionBits, String> {
     let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
     let (word, hex_digits, ty) = match float {
         FloatType::F32 => ("uint32_t", 8, "float"),
         FloatType::F64 => ("uint64_t", 16, "double"),
     };
-    let mut harness =
-        String::from("#include <stdint.h>\n#include <stdio.h>\n#include <string.h>\n");
+    let mut harness = String::from("#include <stdint.h>\n#include <stdio.h>\n#include <string.h>\n");
     let mut sources = Vec::new();
     let mut calls = String::new();
     for (k, (policy, obs)) in policies.iter().zip(observations).enumerate() {
         let name = Name::new(&format!("p{k}")).map_err(|e| e.to_string())?;
-        let files = emit_c(
-            policy,
-            &COptions {
-                name,
-                float,
-                single_header: false,
-            },
-        )
-        .map_err(|e| format!("policy {k}: {e}"))?;
+        let files =
+            emit_c(policy, &COptions { name, float, single_header: false }).map_err(|e| format!("policy {k}: {e}"))?;
         write_file(dir.path(), &files.header_name, &files.header)?;
-        write_file(
-            dir.path(),
-            &files.source_name,
-            files.source.as_deref().unwrap_or_default(),
-        )?;
+        write_file(dir.path(), &files.source_name, files.source.as_deref().unwrap_or_default())?;
         sources.push(dir.path().join(&files.source_name));
         let (n_in, n_out) = (policy.observation_size, policy.action_bounds.len());
         writeln!(harness, "#include \"{}\"", files.header_name).ok();
-        writeln!(
-            harness,
-            "static const {word} in_p{k}[{}][{n_in}] = {{",
-            obs.len().max(1)
-        )
-        .ok();
+        writeln!(harness, "static const {word} in_p{k}[{}][{n_in}] = {{", obs.len().max(1)).ok();
         for o in obs {
-            let words: Vec<String> = o
-                .iter()
-                .map(|&v| format!("UINT64_C(0x{:x})", bits(v, float)))
-                .collect();
+            let words: Vec<String> = o.iter().map(|&v| format!("UINT64_C(0x{:x})", bits(v, float))).collect();
             writeln!(harness, "  {{{}}},", words.join(", ")).ok();
         }
         writeln!(harness, "}};").ok();
@@ -85,18 +61,10 @@ pub fn run(
         )
         .ok();
     }
-    write!(
-        harness,
-        "int main(void) {{\n  int i;\n{calls}  return 0;\n}}\n"
-    )
-    .ok();
+    write!(harness, "int main(void) {{\n  int i;\n{calls}  return 0;\n}}\n").ok();
     // The input tables are written with UINT64_C; narrow them explicitly for f32 so that
     // -Wconversion stays quiet without weakening the flags.
-    let harness = if float == FloatType::F32 {
-        harness.replace("UINT64_C(", "(uint32_t)UINT64_C(")
-    } else {
-        harness
-    };
+    let harness = if float == FloatType::F32 { harness.replace("UINT64_C(", "(uint32_t)UINT64_C(") } else { harness };
     write_file(dir.path(), "harness.c", &harness)?;
     sources.push(dir.path().join("harness.c"));
 
@@ -113,28 +81,16 @@ pub fn run(
         .output()
         .map_err(|e| format!("{compiler}: {e}"))?;
     if !output.status.success() {
-        return Err(format!(
-            "{compiler} failed:\n{}",
-            String::from_utf8_lossy(&output.stderr)
-        ));
+        return Err(format!("{compiler} failed:\n{}", String::from_utf8_lossy(&output.stderr)));
     }
     let run = Command::new(&exe).output().map_err(|e| e.to_string())?;
     if !run.status.success() {
-        return Err(format!(
-            "generated program failed: {}",
-            String::from_utf8_lossy(&run.stderr)
-        ));
+        return Err(format!("generated program failed: {}", String::from_utf8_lossy(&run.stderr)));
     }
-    let mut results: ActionBits = observations
-        .iter()
-        .map(|o| Vec::with_capacity(o.len()))
-        .collect();
+    let mut results: ActionBits = observations.iter().map(|o| Vec::with_capacity(o.len())).collect();
     for line in String::from_utf8_lossy(&run.stdout).lines() {
         let mut words = line.split_whitespace();
-        let k: usize = words
-            .next()
-            .and_then(|w| w.parse().ok())
-            .ok_or("bad harness output")?;
+        let k: usize = words.next().and_then(|w| w.parse().ok()).ok_or("bad harness output")?;
         let values = words
             .map(|w| u64::from_str_radix(w, 16).map_err(|e| e.to_string()))
             .collect::<Result<Vec<u64>, String>>()?;

@@ -97,19 +97,11 @@ pub fn terms(u: &mut Unstructured<'_>, n_inputs: usize, max_tokens: usize) -> Re
 }
 
 fn binary_ops() -> Vec<Op> {
-    Op::ALL
-        .iter()
-        .copied()
-        .filter(|op| op.arity() == 2)
-        .collect()
+    Op::ALL.iter().copied().filter(|op| op.arity() == 2).collect()
 }
 
 fn unary_ops() -> Vec<Op> {
-    Op::ALL
-        .iter()
-        .copied()
-        .filter(|op| op.arity() == 1)
-        .collect()
+    Op::ALL.iter().copied().filter(|op| op.arity() == 1).collect()
 }
 
 /// A whole policy: 1 to 8 inputs, 1 to 3 actions, finite bounds.

@@ -29,11 +29,7 @@ fn observations(policy: &PolicyFile, seed: u64) -> Vec<Vec<f64>> {
 
 /// The runtime's actions, as the bits of `T` widened to u64; `None` if the policy cannot be
 /// encoded in `T`.
-fn runtime_bits<T: Precision>(
-    policy: &PolicyFile,
-    obs: &[Vec<f64>],
-    to_bits: fn(T) -> u64,
-) -> Option<Vec<Vec<u64>>> {
+fn runtime_bits<T: Precision>(policy: &PolicyFile, obs: &[Vec<f64>], to_bits: fn(T) -> u64) -> Option<Vec<Vec<u64>>> {
     let bytes = policy.to_bytecode::<T>().ok()?;
     let decoded = Policy::<T>::decode(&bytes).expect("decode");
     let mut scratch = vec![T::ZERO; decoded.stack_depth()];
@@ -71,18 +67,8 @@ fn generated_rust_matches_the_runtime_bit_for_bit() {
         let want32 = runtime_bits::<f32>(&policy, &obs, f32_bits);
         let want64 = runtime_bits::<f64>(&policy, &obs, f64_bits);
         // The emitter refuses exactly the policies the runtime's encoder refuses.
-        assert_eq!(
-            want32.is_some(),
-            generated.act_f32.is_some(),
-            "{}: f32 representability",
-            generated.name
-        );
-        assert_eq!(
-            want64.is_some(),
-            generated.act_f64.is_some(),
-            "{}: f64 representability",
-            generated.name
-        );
+        assert_eq!(want32.is_some(), generated.act_f32.is_some(), "{}: f32 representability", generated.name);
+        assert_eq!(want64.is_some(), generated.act_f64.is_some(), "{}: f64 representability", generated.name);
         for (i, o) in obs.iter().enumerate() {
             if let (Some(want), Some(act)) = (&want32, generated.act_f32) {
                 let o32: Vec<f32> = o.iter().map(|&v| v as f32).collect();
@@ -107,11 +93,7 @@ fn ulps(a: u64, b: u64, float: FloatType) -> u64 {
             FloatType::F32 => (x >> 31 & 1, x & 0x7fff_ffff),
             FloatType::F64 => (x >> 63, x & 0x7fff_ffff_ffff_ffff),
         };
-        if sign == 1 {
-            -(magnitude as i128)
-        } else {
-            magnitude as i128
-        }
+        if sign == 1 { -(magnitude as i128) } else { magnitude as i128 }
     };
     (ordered(a) - ordered(b)).unsigned_abs() as u64
 }
@@ -135,14 +117,7 @@ fn eval_with_scale<T: Precision>(terms: &[Term], at: &mut usize, obs: &[T]) -> (
         }
     };
     let magnitude = value.to_f64().abs();
-    (
-        value,
-        if magnitude.is_finite() {
-            scale.max(magnitude)
-        } else {
-            scale
-        },
-    )
+    (value, if magnitude.is_finite() { scale.max(magnitude) } else { scale })
 }
 
 /// The spacing of precision `float` at `x`: one ulp of a value of that magnitude.
@@ -184,11 +159,7 @@ fn compare_c(float: FloatType) -> Comparison {
     };
     let generated: Vec<&GeneratedPolicy> = POLICIES.iter().filter(representable).collect();
     let policies: Vec<PolicyFile> = generated.iter().map(|g| parsed(g)).collect();
-    let obs: Vec<Vec<Vec<f64>>> = policies
-        .iter()
-        .enumerate()
-        .map(|(k, p)| observations(p, k as u64))
-        .collect();
+    let obs: Vec<Vec<Vec<f64>>> = policies.iter().enumerate().map(|(k, p)| observations(p, k as u64)).collect();
     let c = c_harness::run(&policies, &obs, float).unwrap_or_else(|e| panic!("{e}"));
     let mut cmp = Comparison {
         actions: 0,
@@ -206,12 +177,7 @@ fn compare_c(float: FloatType) -> Comparison {
         }
         .expect("representable");
         let name = generated[k].name;
-        assert_eq!(
-            c[k].len(),
-            want.len(),
-            "{name}: C printed {} rows",
-            c[k].len()
-        );
+        assert_eq!(c[k].len(), want.len(), "{name}: C printed {} rows", c[k].len());
         for (i, (got, want)) in c[k].iter().zip(&want).enumerate() {
             for (a, (&g, &w)) in got.iter().zip(want).enumerate() {
                 cmp.actions += 1;
@@ -237,12 +203,9 @@ fn compare_c(float: FloatType) -> Comparison {
                             let o: Vec<f32> = obs[k][i].iter().map(|&v| v as f32).collect();
                             eval_with_scale(policy.actions[a].terms(), &mut 0, &o).1
                         }
-                        FloatType::F64 => {
-                            eval_with_scale(policy.actions[a].terms(), &mut 0, &obs[k][i]).1
-                        }
+                        FloatType::F64 => eval_with_scale(policy.actions[a].terms(), &mut 0, &obs[k][i]).1,
                     };
-                    let scaled =
-                        (from_bits(g, float) - from_bits(w, float)).abs() / ulp_at(scale, float);
+                    let scaled = (from_bits(g, float) - from_bits(w, float)).abs() / ulp_at(scale, float);
                     cmp.max_scaled = cmp.max_scaled.max(scaled);
                     if scaled.is_nan() || scaled > C_TOLERANCE_SCALED_ULPS {
                         cmp.over_bound.push(format!(

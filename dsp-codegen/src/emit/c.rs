@@ -2,9 +2,7 @@
 
 use dsp_runtime::Op;
 
-use super::{
-    EmitError, FloatType, Name, Operand, StraightLine, check_representable, straight_line,
-};
+use super::{EmitError, FloatType, Name, Operand, StraightLine, check_representable, straight_line};
 use crate::policy::PolicyFile;
 
 /// What to generate.
@@ -36,18 +34,10 @@ struct Spell {
 
 fn spell(float: FloatType) -> Spell {
     match float {
-        FloatType::F32 => Spell {
-            ty: "float",
-            suffix: "f",
-            bits: "uint32_t",
-            exponent_mask: "UINT32_C(0x7f800000)",
-        },
-        FloatType::F64 => Spell {
-            ty: "double",
-            suffix: "",
-            bits: "uint64_t",
-            exponent_mask: "UINT64_C(0x7ff0000000000000)",
-        },
+        FloatType::F32 => Spell { ty: "float", suffix: "f", bits: "uint32_t", exponent_mask: "UINT32_C(0x7f800000)" },
+        FloatType::F64 => {
+            Spell { ty: "double", suffix: "", bits: "uint64_t", exponent_mask: "UINT64_C(0x7ff0000000000000)" }
+        }
     }
 }
 
@@ -110,11 +100,7 @@ fn function(op: Op, float: FloatType) -> &'static str {
 fn literal(value: f64, float: FloatType) -> String {
     let digits = float.literal_digits(value);
     let text = format!("{digits}{}", spell(float).suffix);
-    if value.is_sign_negative() {
-        format!("({text})")
-    } else {
-        text
-    }
+    if value.is_sign_negative() { format!("({text})") } else { text }
 }
 
 fn operand(o: Operand, float: FloatType) -> String {
@@ -161,9 +147,7 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
     if let Some(env) = &policy.env {
         about.push_str(&format!(" * Environment: {env}\n"));
     }
-    about.push_str(&format!(
-        " * Observation: {n_in} values, obs[0] is s1. Action: {n_out} value(s).\n"
-    ));
+    about.push_str(&format!(" * Observation: {n_in} values, obs[0] is s1. Action: {n_out} value(s).\n"));
     for (i, (formula, (lo, hi))) in formulas.iter().zip(&policy.action_bounds).enumerate() {
         about.push_str(&format!(
             " *   a{} = {formula}\n *        clipped to [{}, {}]\n",
@@ -188,12 +172,11 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
          #error \"{name}: finite-math-only (-ffast-math) breaks the NaN/inf rule of dsp policies; define {upper}_ALLOW_FINITE_MATH to rely on the bit-test guard alone\"\n\
          #endif\n\n"
     ));
-    header.push_str(&format!("#define {upper}_OBS_SIZE {n_in}\n#define {upper}_ACT_SIZE {n_out}\n#define {upper}_RAM_BYTES {ram}\n\n"));
+    header.push_str(&format!(
+        "#define {upper}_OBS_SIZE {n_in}\n#define {upper}_ACT_SIZE {n_out}\n#define {upper}_RAM_BYTES {ram}\n\n"
+    ));
 
-    let signature = format!(
-        "void {name}_act(const {ty} obs[{n_in}], {ty} act[{n_out}])",
-        ty = s.ty
-    );
+    let signature = format!("void {name}_act(const {ty} obs[{n_in}], {ty} act[{n_out}])", ty = s.ty);
     let mut body = String::new();
     body.push_str(&format!(
         "/* NaN or infinite becomes +0: an exponent bit test, which -ffast-math cannot remove. */\n\
@@ -201,17 +184,9 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
          static inline {ty} {name}_clip({ty} x, {ty} low, {ty} high) {{\n    return x < low ? low : (x > high ? high : x);\n}}\n\n",
         ty = s.ty, bits = s.bits, mask = s.exponent_mask, suffix = s.suffix
     ));
-    let storage = if options.single_header {
-        "static inline "
-    } else {
-        ""
-    };
+    let storage = if options.single_header { "static inline " } else { "" };
     body.push_str(&format!("{storage}{signature} {{\n"));
-    let reads_obs = policy.actions.iter().any(|e| {
-        e.terms()
-            .iter()
-            .any(|t| matches!(t, crate::expr::Term::Input(_)))
-    });
+    let reads_obs = policy.actions.iter().any(|e| e.terms().iter().any(|t| matches!(t, crate::expr::Term::Input(_))));
     if !reads_obs {
         body.push_str("    (void)obs; /* the policy reads no observation */\n");
     }
@@ -219,11 +194,7 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         body.push_str(&format!("    {{ /* a{} = {} */\n", i + 1, formulas[i]));
         for (k, step) in line.steps.iter().enumerate() {
             let args: Vec<String> = step.args.iter().map(|&a| operand(a, float)).collect();
-            body.push_str(&format!(
-                "        const {} t{k} = {};\n",
-                s.ty,
-                step_expression(step.op, &args, float)
-            ));
+            body.push_str(&format!("        const {} t{k} = {};\n", s.ty, step_expression(step.op, &args, float)));
         }
         body.push_str(&format!(
             "        act[{i}] = {name}_clip({name}_finite_or_zero({}), {}, {});\n    }}\n",
@@ -246,28 +217,16 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         header.push('\n');
         header.push_str(cplusplus_close);
         header.push_str(&format!("#endif /* {guard} */\n"));
-        Ok(CFiles {
-            header_name,
-            header,
-            source_name,
-            source: None,
-        })
+        Ok(CFiles { header_name, header, source_name, source: None })
     } else {
         header.push_str(cplusplus_open);
-        header.push_str(&format!(
-            "/* Computes the actions for one observation. */\n{signature};\n\n"
-        ));
+        header.push_str(&format!("/* Computes the actions for one observation. */\n{signature};\n\n"));
         header.push_str(cplusplus_close);
         header.push_str(&format!("#endif /* {guard} */\n"));
         let mut source = about;
         source.push_str(&format!("#include \"{header_name}\"\n\n"));
         source.push_str(includes);
         source.push_str(&body);
-        Ok(CFiles {
-            header_name,
-            header,
-            source_name,
-            source: Some(source),
-        })
+        Ok(CFiles { header_name, header, source_name, source: Some(source) })
     }
 }

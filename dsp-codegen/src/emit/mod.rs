@@ -48,11 +48,7 @@ impl FloatType {
 pub enum EmitError {
     /// A constant or bound that is finite in `f64` overflows the generated type (`1e300` in
     /// `f32`); `path` is its place in policy.json.
-    NotRepresentable {
-        path: String,
-        value: f64,
-        float: FloatType,
-    },
+    NotRepresentable { path: String, value: f64, float: FloatType },
     /// The runtime path for generated Rust does not parse.
     RuntimePath { path: String, message: String },
 }
@@ -85,11 +81,7 @@ pub fn check_representable(policy: &crate::PolicyFile, float: FloatType) -> Resu
     for (i, &(lo, hi)) in policy.action_bounds.iter().enumerate() {
         for value in [lo, hi] {
             if !fits(value) {
-                return Err(EmitError::NotRepresentable {
-                    path: format!("action_bounds[{i}]"),
-                    value,
-                    float,
-                });
+                return Err(EmitError::NotRepresentable { path: format!("action_bounds[{i}]"), value, float });
             }
         }
     }
@@ -119,11 +111,7 @@ pub struct NameError(pub String);
 
 impl std::fmt::Display for NameError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "{:?} is not a valid name: use letters, digits and '_', not starting with a digit",
-            self.0
-        )
+        write!(f, "{:?} is not a valid name: use letters, digits and '_', not starting with a digit", self.0)
     }
 }
 
@@ -131,18 +119,11 @@ impl std::error::Error for NameError {}
 
 impl Name {
     pub fn new(name: &str) -> Result<Name, NameError> {
-        let valid = name
-            .chars()
-            .next()
-            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        let valid = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
             && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
             && !name.starts_with("__")
             && name.len() <= 40;
-        if valid {
-            Ok(Name(name.to_string()))
-        } else {
-            Err(NameError(name.to_string()))
-        }
+        if valid { Ok(Name(name.to_string())) } else { Err(NameError(name.to_string())) }
     }
 
     pub fn as_str(&self) -> &str {
@@ -189,33 +170,18 @@ pub(crate) fn straight_line(expr: &Expr) -> StraightLine {
     let mut live = 0;
     let mut max_live = 0;
     let result = lower(terms, &mut at, &mut steps, &mut live, &mut max_live);
-    StraightLine {
-        steps,
-        result,
-        max_live,
-    }
+    StraightLine { steps, result, max_live }
 }
 
-fn lower(
-    terms: &[Term],
-    at: &mut usize,
-    steps: &mut Vec<Step>,
-    live: &mut usize,
-    max_live: &mut usize,
-) -> Operand {
+fn lower(terms: &[Term], at: &mut usize, steps: &mut Vec<Step>, live: &mut usize, max_live: &mut usize) -> Operand {
     let term = terms[*at];
     *at += 1;
     match term {
         Term::Input(i) => Operand::Input(i),
         Term::Const(c) => Operand::Const(c),
         Term::Op(op) => {
-            let args: Vec<Operand> = (0..op.arity())
-                .map(|_| lower(terms, at, steps, live, max_live))
-                .collect();
-            let consumed = args
-                .iter()
-                .filter(|a| matches!(a, Operand::Temp(_)))
-                .count();
+            let args: Vec<Operand> = (0..op.arity()).map(|_| lower(terms, at, steps, live, max_live)).collect();
+            let consumed = args.iter().filter(|a| matches!(a, Operand::Temp(_))).count();
             *live = *live - consumed + 1;
             *max_live = (*max_live).max(*live);
             steps.push(Step { op, args });

@@ -57,8 +57,7 @@ impl CartPoleContinuous {
         let polemass_length = MASS_POLE * LENGTH;
         let (sin, cos) = (theta.sin(), theta.cos());
         let temp = (force + polemass_length * theta_dot * theta_dot * sin) / total_mass;
-        let theta_acc = (GRAVITY * sin - cos * temp)
-            / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / total_mass));
+        let theta_acc = (GRAVITY * sin - cos * temp) / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / total_mass));
         let x_acc = temp - polemass_length * theta_acc * cos / total_mass;
         (x_acc, theta_acc)
     }
@@ -90,29 +89,16 @@ impl Env for CartPoleContinuous {
         let force = FORCE_MAG * clip(action[0], -1.0, 1.0);
         let (x_acc, theta_acc) = Self::accelerations(self.state, force);
         let [x, x_dot, theta, theta_dot] = self.state;
-        self.state = [
-            x + TAU * x_dot,
-            x_dot + TAU * x_acc,
-            theta + TAU * theta_dot,
-            theta_dot + TAU * theta_acc,
-        ];
+        self.state = [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc];
         let [x, _, theta, _] = self.state;
         let limit = Self::theta_threshold();
         let terminated = x < -X_THRESHOLD || x > X_THRESHOLD || theta < -limit || theta > limit;
         obs.copy_from_slice(&self.state);
-        Step {
-            reward: 1.0,
-            terminated,
-            truncated: self.time.tick(self.spec.max_episode_steps),
-        }
+        Step { reward: 1.0, terminated, truncated: self.time.tick(self.spec.max_episode_steps) }
     }
 
     /// +1 per step until the time limit.
     fn return_bound(&self) -> Option<f64> {
-        Some(
-            self.spec
-                .max_episode_steps
-                .saturating_sub(self.time.steps()) as f64,
-        )
+        Some(self.spec.max_episode_steps.saturating_sub(self.time.steps()) as f64)
     }
 }

@@ -158,9 +158,7 @@ impl<T: Clone> SeedCache<T> {
     const CAPACITY: usize = 4096;
 
     pub(crate) fn new() -> Self {
-        SeedCache {
-            entries: std::collections::HashMap::new(),
-        }
+        SeedCache { entries: std::collections::HashMap::new() }
     }
 
     /// The remembered value for `seed`, or `compute(seed)`, remembered while there is room.
@@ -225,49 +223,30 @@ macro_rules! feature_gated {
 
 /// Every built-in environment.
 pub fn registry() -> Vec<Registration> {
-    let always = |id, reference, make: fn() -> Box<dyn Env>| Registration {
-        id,
-        reference,
-        feature: None,
-        make: Some(make),
-    };
+    let always =
+        |id, reference, make: fn() -> Box<dyn Env>| Registration { id, reference, feature: None, make: Some(make) };
     let mut list = vec![
-        always("CartPoleContinuous-v0", Reference::Gym0154, || {
-            Box::new(CartPoleContinuous::new())
-        }),
+        always("CartPoleContinuous-v0", Reference::Gym0154, || Box::new(CartPoleContinuous::new())),
         always("MountainCarContinuous-v0", Reference::Gym0154, || {
             Box::new(MountainCarContinuous::new(Reference::Gym0154))
         }),
         always("MountainCarContinuous-v0", Reference::Gymnasium1, || {
             Box::new(MountainCarContinuous::new(Reference::Gymnasium1))
         }),
-        always("Pendulum-v0", Reference::Gym0154, || {
-            Box::new(Pendulum::new(Reference::Gym0154))
-        }),
-        always("Pendulum-v1", Reference::Gymnasium1, || {
-            Box::new(Pendulum::new(Reference::Gymnasium1))
-        }),
+        always("Pendulum-v0", Reference::Gym0154, || Box::new(Pendulum::new(Reference::Gym0154))),
+        always("Pendulum-v1", Reference::Gymnasium1, || Box::new(Pendulum::new(Reference::Gymnasium1))),
     ];
-    let box2d = |id, reference, make| Registration {
-        id,
-        reference,
-        feature: Some("box2d"),
-        make,
-    };
+    let box2d = |id, reference, make| Registration { id, reference, feature: Some("box2d"), make };
     list.extend([
         box2d(
             "LunarLanderContinuous-v2",
             Reference::Gym0154,
-            feature_gated!("box2d", || Box::new(LunarLanderContinuous::new(
-                Reference::Gym0154
-            ))),
+            feature_gated!("box2d", || Box::new(LunarLanderContinuous::new(Reference::Gym0154))),
         ),
         box2d(
             "LunarLanderContinuous-v3",
             Reference::Gymnasium1,
-            feature_gated!("box2d", || Box::new(LunarLanderContinuous::new(
-                Reference::Gymnasium1
-            ))),
+            feature_gated!("box2d", || Box::new(LunarLanderContinuous::new(Reference::Gymnasium1))),
         ),
         box2d(
             "BipedalWalker-v2",
@@ -277,9 +256,7 @@ pub fn registry() -> Vec<Registration> {
         box2d(
             "BipedalWalker-v3",
             Reference::Gymnasium1,
-            feature_gated!("box2d", || Box::new(BipedalWalker::new(
-                Reference::Gymnasium1
-            ))),
+            feature_gated!("box2d", || Box::new(BipedalWalker::new(Reference::Gymnasium1))),
         ),
     ]);
     list
@@ -319,33 +296,23 @@ impl std::error::Error for EnvError {}
 /// Finds an environment by id: `Pendulum-v0`, or qualified, `gymnasium-1:MountainCarContinuous-v0`.
 pub fn lookup(id: &str) -> Result<Registration, EnvError> {
     let (reference, name) = match id.split_once(':') {
-        Some((q, name)) => match [Reference::Gym0154, Reference::Gymnasium1]
-            .into_iter()
-            .find(|r| r.name() == q)
-        {
+        Some((q, name)) => match [Reference::Gym0154, Reference::Gymnasium1].into_iter().find(|r| r.name() == q) {
             Some(r) => (r, name),
             None => return Err(unknown(id)),
         },
         None => (default_reference(id), id),
     };
-    registry()
-        .into_iter()
-        .find(|r| r.id == name && r.reference == reference)
-        .ok_or_else(|| unknown(id))
+    registry().into_iter().find(|r| r.id == name && r.reference == reference).ok_or_else(|| unknown(id))
 }
 
 /// Makes an environment by id.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     let registration = lookup(id)?;
-    registration.make().ok_or(EnvError::NeedsFeature {
-        id: registration.qualified_id(),
-        feature: registration.feature.unwrap_or("?"),
-    })
+    registration
+        .make()
+        .ok_or(EnvError::NeedsFeature { id: registration.qualified_id(), feature: registration.feature.unwrap_or("?") })
 }
 
 fn unknown(id: &str) -> EnvError {
-    EnvError::Unknown {
-        id: id.to_string(),
-        known: registry().iter().map(Registration::qualified_id).collect(),
-    }
+    EnvError::Unknown { id: id.to_string(), known: registry().iter().map(Registration::qualified_id).collect() }
 }

@@ -117,11 +117,7 @@ impl Env for MountainCarContinuous {
         };
         self.fresh = false;
         obs.copy_from_slice(&self.state);
-        Step {
-            reward,
-            terminated,
-            truncated: self.time.tick(self.spec.max_episode_steps),
-        }
+        Step { reward, terminated, truncated: self.time.tick(self.spec.max_episode_steps) }
     }
 
     /// Every step costs `0.1*a^2 >= 0`; reaching the goal, once, earns 100.

@@ -71,9 +71,7 @@ impl Mt19937 {
         let mut mt = [0u32; N];
         mt[0] = s;
         for i in 1..N {
-            mt[i] = 1_812_433_253u32
-                .wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30))
-                .wrapping_add(i as u32);
+            mt[i] = 1_812_433_253u32.wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30)).wrapping_add(i as u32);
         }
         Mt19937 { mt, pos: N }
     }
@@ -85,9 +83,7 @@ impl Mt19937 {
         let (mut i, mut j) = (1usize, 0usize);
         for _ in 0..N.max(key.len()) {
             let prev = mt[i - 1] ^ (mt[i - 1] >> 30);
-            mt[i] = (mt[i] ^ prev.wrapping_mul(1_664_525))
-                .wrapping_add(key[j])
-                .wrapping_add(j as u32);
+            mt[i] = (mt[i] ^ prev.wrapping_mul(1_664_525)).wrapping_add(key[j]).wrapping_add(j as u32);
             i += 1;
             j += 1;
             if i >= N {
@@ -168,9 +164,7 @@ pub fn gym_seed_key(seed: u64) -> Vec<u32> {
 impl RandomState {
     /// gym 0.15.4 `seeding.np_random(seed)`.
     pub fn gym_seeded(seed: u64) -> RandomState {
-        RandomState {
-            mt: Mt19937::from_key(&gym_seed_key(seed)),
-        }
+        RandomState { mt: Mt19937::from_key(&gym_seed_key(seed)) }
     }
 
     pub fn mt(&mut self) -> &mut Mt19937 {
@@ -261,9 +255,7 @@ impl SeedSequence {
             v ^ (v >> 16)
         };
         let mix = |x: u32, y: u32| -> u32 {
-            let r = MIX_MULT_L
-                .wrapping_mul(x)
-                .wrapping_sub(MIX_MULT_R.wrapping_mul(y));
+            let r = MIX_MULT_L.wrapping_mul(x).wrapping_sub(MIX_MULT_R.wrapping_mul(y));
             r ^ (r >> 16)
         };
         let mut pool = [0u32; 4];
@@ -302,10 +294,7 @@ impl SeedSequence {
 
     /// `generate_state(n, uint64)`: pairs of 32-bit words, low first.
     pub fn generate_state_u64(&self, n: usize) -> Vec<u64> {
-        self.generate_state_u32(2 * n)
-            .chunks(2)
-            .map(|w| u64::from(w[0]) | (u64::from(w[1]) << 32))
-            .collect()
+        self.generate_state_u32(2 * n).chunks(2).map(|w| u64::from(w[0]) | (u64::from(w[1]) << 32)).collect()
     }
 }
 
@@ -329,12 +318,7 @@ impl Pcg64 {
         let mut state = inc;
         state = state.wrapping_add(init_state);
         state = state.wrapping_mul(PCG_MULT).wrapping_add(inc);
-        Pcg64 {
-            state,
-            inc,
-            has_uint32: false,
-            uinteger: 0,
-        }
+        Pcg64 { state, inc, has_uint32: false, uinteger: 0 }
     }
 
     pub fn next_u64(&mut self) -> u64 {
@@ -366,9 +350,7 @@ pub struct Generator {
 impl Generator {
     /// `Generator(PCG64(SeedSequence(seed)))`, Gymnasium's `np_random(seed)`.
     pub fn seeded(seed: u64) -> Generator {
-        Generator {
-            pcg: Pcg64::from_seed_sequence(&SeedSequence::new(u128::from(seed))),
-        }
+        Generator { pcg: Pcg64::from_seed_sequence(&SeedSequence::new(u128::from(seed))) }
     }
 
     pub fn pcg(&mut self) -> &mut Pcg64 {
@@ -430,10 +412,7 @@ mod tests {
         assert_eq!(gym_seed_key(1_000_000), [2_027_430_003, 1_886_990_211]);
         assert_eq!(gym_seed_key(4_294_967_295), [3_495_779_345, 543_916_411]);
         assert_eq!(gym_seed_key(4_294_967_296), [3_416_261_515, 3_336_823_287]);
-        assert_eq!(
-            gym_seed_key(1_099_511_627_781),
-            [3_562_271_371, 328_333_547]
-        );
+        assert_eq!(gym_seed_key(1_099_511_627_781), [3_562_271_371, 328_333_547]);
     }
 
     #[test]
@@ -471,31 +450,19 @@ mod tests {
             ),
             (
                 1,
-                [
-                    0.6147808714577818,
-                    0.029000143971853687,
-                    -0.6177636976883243,
-                ],
+                [0.6147808714577818, 0.029000143971853687, -0.6177636976883243],
                 [0.8073904357288909, 0.5145000719859268, 0.19111815115583786],
                 [5, 9, 8],
             ),
             (
                 42,
-                [
-                    -0.25171324378334337,
-                    -0.0313228966887249,
-                    0.8415416417224284,
-                ],
+                [-0.25171324378334337, -0.0313228966887249, 0.8415416417224284],
                 [0.3741433781083283, 0.48433855165563755, 0.9207708208612142],
                 [8, 6, 8],
             ),
             (
                 1_000_000,
-                [
-                    -0.4882708331659962,
-                    0.21547252995234523,
-                    -0.5302189917693101,
-                ],
+                [-0.4882708331659962, 0.21547252995234523, -0.5302189917693101],
                 [0.2558645834170019, 0.6077362649761726, 0.23489050411534496],
                 [6, 5, 7],
             ),
@@ -513,15 +480,9 @@ mod tests {
         }
         let mut r = RandomState::gym_seeded(0);
         let k: Vec<i64> = (0..20).map(|_| r.randint(5, 10)).collect();
-        assert_eq!(
-            k,
-            [5, 8, 9, 8, 8, 8, 7, 6, 5, 6, 7, 5, 6, 6, 5, 6, 7, 9, 8, 5]
-        );
+        assert_eq!(k, [5, 8, 9, 8, 8, 8, 7, 6, 5, 6, 7, 5, 6, 6, 5, 6, 7, 9, 8, 5]);
         let mut r = EnvRng::gym(0);
-        assert_eq!(
-            (r.integers(5, 10), r.uniform(-1.0, 1.0), r.integers(5, 10)),
-            (5, -0.5121353422792116, 8)
-        );
+        assert_eq!((r.integers(5, 10), r.uniform(-1.0, 1.0), r.integers(5, 10)), (5, -0.5121353422792116, 8));
         // A span of one consumes nothing.
         let mut r = RandomState::gym_seeded(0);
         assert_eq!(r.randint(4, 5), 4);
@@ -534,21 +495,9 @@ mod tests {
         assert_eq!(s.pool, [0xfe40_eb07, 0x4f36_3a36, 0x4eb2_009d, 0xc89a_7aa7]);
         assert_eq!(
             s.generate_state_u32(8),
-            [
-                0xb0f4_78be,
-                0xdb2c_d7e7,
-                0x2c71_ba49,
-                0xabf4_641a,
-                0x9d7b_8d41,
-                0x20c6_ed6d,
-                0x223c_39d4,
-                0x2c40_99de
-            ]
+            [0xb0f4_78be, 0xdb2c_d7e7, 0x2c71_ba49, 0xabf4_641a, 0x9d7b_8d41, 0x20c6_ed6d, 0x223c_39d4, 0x2c40_99de]
         );
-        assert_eq!(
-            SeedSequence::new(42).pool,
-            [0x631d_3606, 0x07ae_90ae, 0x6fc4_be28, 0x2ced_5c75]
-        );
+        assert_eq!(SeedSequence::new(42).pool, [0x631d_3606, 0x07ae_90ae, 0x6fc4_be28, 0x2ced_5c75]);
         let p = Pcg64::from_seed_sequence(&SeedSequence::new(0));
         assert_eq!(p.state, 0x1aa1_b534_5996_452d_0958_5eb7_a695_61e3);
         assert_eq!(p.inc, 0x418d_dadb_3af7_1a82_5881_33bc_4478_73a9);
@@ -557,31 +506,16 @@ mod tests {
         // Multi-word entropy, including the > 4 word mixing loop.
         assert_eq!(
             SeedSequence::new(4_294_967_296).generate_state_u64(4),
-            [
-                0x50ff_846c_ec53_f444,
-                0x7a49_18db_e827_8562,
-                0x3bff_9f6c_362e_2b19,
-                0xbdb1_7753_9a06_54e3
-            ]
+            [0x50ff_846c_ec53_f444, 0x7a49_18db_e827_8562, 0x3bff_9f6c_362e_2b19, 0xbdb1_7753_9a06_54e3]
         );
         assert_eq!(
             SeedSequence::new(18_446_744_073_709_551_623).generate_state_u64(4),
-            [
-                0x9f0f_f81b_78ed_de64,
-                0x51da_55b9_5507_b991,
-                0xdd22_ffe6_a58e_c4a7,
-                0xd392_99f1_1e9b_54bd
-            ]
+            [0x9f0f_f81b_78ed_de64, 0x51da_55b9_5507_b991, 0xdd22_ffe6_a58e_c4a7, 0xd392_99f1_1e9b_54bd]
         );
         // 2^160 + 3: six words, through the loop for entropy beyond the pool.
         assert_eq!(
             SeedSequence::from_entropy(&[3, 0, 0, 0, 0, 1]).generate_state_u64(4),
-            [
-                0x439b_e2ef_c2fa_d8ee,
-                0xc82d_530b_1416_4897,
-                0x539b_177f_c055_48b1,
-                0x767a_c0cc_e85e_f93f
-            ]
+            [0x439b_e2ef_c2fa_d8ee, 0xc82d_530b_1416_4897, 0x539b_177f_c055_48b1, 0x767a_c0cc_e85e_f93f]
         );
     }
 
@@ -590,11 +524,7 @@ mod tests {
         let mut g = Generator::seeded(0);
         assert_eq!(
             [g.pcg().next_u64(), g.pcg().next_u64(), g.pcg().next_u64()],
-            [
-                11_749_869_230_777_074_271,
-                4_976_686_463_289_251_617,
-                755_828_109_848_996_024
-            ]
+            [11_749_869_230_777_074_271, 4_976_686_463_289_251_617, 755_828_109_848_996_024]
         );
         let cases: [(u64, [f64; 3], [f64; 3], [i64; 3]); 3] = [
             (
@@ -605,11 +535,7 @@ mod tests {
             ),
             (
                 1,
-                [
-                    0.023643249400513433,
-                    0.9009273926518706,
-                    -0.7116807745607325,
-                ],
+                [0.023643249400513433, 0.9009273926518706, -0.7116807745607325],
                 [0.5118216247002567, 0.9504636963259353, 0.14415961271963373],
                 [7, 7, 8],
             ),
@@ -622,50 +548,21 @@ mod tests {
         ];
         for (seed, uniform, random, integers) in cases {
             let mut r = EnvRng::gymnasium(seed);
-            assert_eq!(
-                (0..3).map(|_| r.uniform(-1.0, 1.0)).collect::<Vec<_>>(),
-                uniform
-            );
+            assert_eq!((0..3).map(|_| r.uniform(-1.0, 1.0)).collect::<Vec<_>>(), uniform);
             let mut g = Generator::seeded(seed);
             assert_eq!((0..3).map(|_| g.random()).collect::<Vec<_>>(), random);
             let mut g = Generator::seeded(seed);
-            assert_eq!(
-                (0..3).map(|_| g.integers(5, 10)).collect::<Vec<_>>(),
-                integers
-            );
+            assert_eq!((0..3).map(|_| g.integers(5, 10)).collect::<Vec<_>>(), integers);
         }
         let mut g = Generator::seeded(0);
         let k: Vec<i64> = (0..20).map(|_| g.integers(5, 10)).collect();
-        assert_eq!(
-            k,
-            [9, 8, 7, 6, 6, 5, 5, 5, 5, 9, 8, 9, 7, 8, 9, 8, 8, 7, 7, 9]
-        );
+        assert_eq!(k, [9, 8, 7, 6, 6, 5, 5, 5, 5, 9, 8, 9, 7, 8, 9, 8, 8, 7, 7, 9]);
         let mut r = EnvRng::gymnasium(0);
-        let got = (
-            r.integers(5, 10),
-            r.uniform(-1.0, 1.0),
-            r.integers(5, 10),
-            r.uniform(-1.0, 1.0),
-            r.integers(5, 10),
-        );
+        let got = (r.integers(5, 10), r.uniform(-1.0, 1.0), r.integers(5, 10), r.uniform(-1.0, 1.0), r.integers(5, 10));
         assert_eq!(got, (9, -0.4604265724722594, 8, -0.9180529521276106, 5));
         let mut g = Generator::seeded(0);
-        assert_eq!(
-            [
-                g.integers(-9999, 9999),
-                g.integers(-9999, 9999),
-                g.integers(-9999, 9999)
-            ],
-            [7011, 2738, 222]
-        );
+        assert_eq!([g.integers(-9999, 9999), g.integers(-9999, 9999), g.integers(-9999, 9999)], [7011, 2738, 222]);
         let mut g = Generator::seeded(1);
-        assert_eq!(
-            [
-                g.integers(-9999, 9999),
-                g.integers(-9999, 9999),
-                g.integers(-9999, 9999)
-            ],
-            [-537, 236, 5102]
-        );
+        assert_eq!([g.integers(-9999, 9999), g.integers(-9999, 9999), g.integers(-9999, 9999)], [-537, 236, 5102]);
     }
 }

@@ -103,26 +103,18 @@ impl Env for Pendulum {
         let cost = py_square(norm) + 0.1 * py_square(thdot) + 0.001 * py_square(u);
         self.state = match self.spec.reference {
             Reference::Gym0154 => {
-                let new_thdot =
-                    thdot + (-3.0 * G / (2.0 * L) * (th + PI).sin() + 3.0 / (M * L * L) * u) * DT;
+                let new_thdot = thdot + (-3.0 * G / (2.0 * L) * (th + PI).sin() + 3.0 / (M * L * L) * u) * DT;
                 let new_th = th + new_thdot * DT;
                 [new_th, clip(new_thdot, -MAX_SPEED, MAX_SPEED)]
             }
             Reference::Gymnasium1 => {
-                let new_thdot = clip(
-                    thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT,
-                    -MAX_SPEED,
-                    MAX_SPEED,
-                );
+                let new_thdot =
+                    clip(thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT, -MAX_SPEED, MAX_SPEED);
                 [th + new_thdot * DT, new_thdot]
             }
         };
         self.observe(obs);
-        Step {
-            reward: -cost,
-            terminated: false,
-            truncated: self.time.tick(self.spec.max_episode_steps),
-        }
+        Step { reward: -cost, terminated: false, truncated: self.time.tick(self.spec.max_episode_steps) }
     }
 
     /// Every reward is a negated cost.

@@ -37,13 +37,15 @@ fn subtree(terms: &[Term], at: usize) -> (&[Term], usize) {
 }
 
 fn split(terms: &[Term], sign: f64, out: &mut Vec<(f64, Vec<Term>)>) {
-    match terms.first() {
-        Some(Term::Op(op @ (Op::Add | Op::Sub))) => {
+    match terms {
+        [Term::Op(op @ (Op::Add | Op::Sub)), ..] => {
             let (left, next) = subtree(terms, 1);
             let (right, _) = subtree(terms, next);
             split(left, sign, out);
             split(right, if *op == Op::Sub { -sign } else { sign }, out);
         }
+        // `c * t` already carries its coefficient.
+        [Term::Op(Op::Mul), Term::Const(c), rest @ ..] => out.push((sign * c, rest.to_vec())),
         _ => out.push((sign, terms.to_vec())),
     }
 }
@@ -60,13 +62,7 @@ impl SumForm {
         let mut p: Vec<f64> = self.addends.iter().map(|(s, _)| *s).collect();
         p.push(0.0);
         for (_, t) in &self.addends {
-            p.extend(t.iter().filter_map(|t| {
-                if let Term::Const(c) = t {
-                    Some(*c)
-                } else {
-                    None
-                }
-            }));
+            p.extend(t.iter().filter_map(|t| if let Term::Const(c) = t { Some(*c) } else { None }));
         }
         p
     }
@@ -109,6 +105,14 @@ pub struct Optimized {
     pub improved: bool,
 }
 
+/// The mean return of `policy` over episodes from `seeds` (f64), or -inf if it cannot run.
+pub fn mean_return_on(policy: &PolicyFile, registration: &Registration, seeds: &[u64]) -> f64 {
+    match episodes(policy, registration, seeds, dsp_codegen::FloatType::F64) {
+        Ok(eps) => eps.iter().map(|e| e.total_reward).sum::<f64>() / eps.len() as f64,
+        Err(_) => f64::NEG_INFINITY,
+    }
+}
+
 /// Fits the constants of action `action` of `policy` to the mean return over `seeds`.
 pub fn optimize(
     policy: &PolicyFile,
@@ -124,22 +128,14 @@ pub fn optimize(
     let score = |expr: &Expr| -> f64 {
         let mut candidate = policy.clone();
         candidate.actions[action] = expr.clone();
-        match episodes(&candidate, registration, seeds, dsp_codegen::FloatType::F64) {
-            Ok(eps) => eps.iter().map(|e| e.total_reward).sum::<f64>() / eps.len() as f64,
-            Err(_) => f64::NEG_INFINITY,
-        }
+        mean_return_on(&candidate, registration, seeds)
     };
     let before = score(&original);
     let start = form.initial();
     // Search in relative units: parameter i moves by about max(|p_i|, 0.1) per unit step.
     let scales: Vec<f64> = start.iter().map(|p| p.abs().max(0.1)).collect();
     let point = |u: &DVector<f64>| -> Vec<f64> {
-        start
-            .iter()
-            .zip(&scales)
-            .zip(u.iter())
-            .map(|((p, s), u)| p + s * u)
-            .collect()
+        start.iter().zip(&scales).zip(u.iter()).map(|((p, s), u)| p + s * u).collect()
     };
     let objective = |u: &DVector<f64>| -> f64 {
         match form.build(&point(u), n_inputs) {
@@ -158,38 +154,17 @@ pub fn optimize(
         .map_err(|e| EvalError(format!("constant optimization: {e:?}")))?;
     let result = cma.run();
     let evaluations_done = cma.function_evals();
-    let best = result
-        .overall_best
-        .map(|b| point(&b.point))
-        .and_then(|p| form.build(&p, n_inputs));
+    let best = result.overall_best.map(|b| point(&b.point)).and_then(|p| form.build(&p, n_inputs));
     match best {
         Some(expr) => {
             let after = score(&expr);
             if after > before {
-                Ok(Optimized {
-                    expr,
-                    before,
-                    after,
-                    evaluations: evaluations_done,
-                    improved: true,
-                })
+                Ok(Optimized { expr, before, after, evaluations: evaluations_done, improved: true })
             } else {
-                Ok(Optimized {
-                    expr: original,
-                    before,
-                    after: before,
-                    evaluations: evaluations_done,
-                    improved: false,
-                })
+                Ok(Optimized { expr: original, before, after: before, evaluations: evaluations_done, improved: false })
             }
         }
-        None => Ok(Optimized {
-            expr: original,
-            before,
-            after: before,
-            evaluations: evaluations_done,
-            improved: false,
-        }),
+        None => Ok(Optimized { expr: original, before, after: before, evaluations: evaluations_done, improved: false }),
     }
 }
 
@@ -205,26 +180,21 @@ mod tests {
     fn the_top_level_sum_gets_a_coefficient_per_term_and_an_offset() {
         let form = SumForm::of(&expr("10*s3 + s4 - sin(s1)"));
         assert_eq!(form.addends.len(), 3);
-        assert_eq!(form.initial(), [1.0, 1.0, -1.0, 0.0, 10.0]);
+        // `10*s3` brings its own coefficient.
+        assert_eq!(form.initial(), [10.0, 1.0, -1.0, 0.0]);
         let rebuilt = form.build(&form.initial(), 4).unwrap();
-        assert_eq!(
-            dsp_codegen::infix::print(&rebuilt),
-            "1*(10*s3) + 1*s4 + -1*sin(s1) + 0"
-        );
-        let moved = form.build(&[2.0, 0.5, -1.0, 0.25, 9.0], 4).unwrap();
-        assert_eq!(
-            dsp_codegen::infix::print(&moved),
-            "2*(9*s3) + 0.5*s4 + -1*sin(s1) + 0.25"
-        );
+        assert_eq!(dsp_codegen::infix::print(&rebuilt), "10*s3 + 1*s4 + -1*sin(s1) + 0");
+        let moved = form.build(&[9.0, 0.5, -1.0, 0.25], 4).unwrap();
+        assert_eq!(dsp_codegen::infix::print(&moved), "9*s3 + 0.5*s4 + -1*sin(s1) + 0.25");
+        // Constants inside a term are parameters too.
+        let inner = SumForm::of(&expr("sin(2*s1) - s2"));
+        assert_eq!(inner.initial(), [1.0, -1.0, 0.0, 2.0]);
     }
 
     #[test]
     fn a_single_term_is_scaled_and_offset() {
         let form = SumForm::of(&expr("s1/s2"));
         assert_eq!(form.initial(), [1.0, 0.0]);
-        assert_eq!(
-            dsp_codegen::infix::print(&form.build(&[3.0, -1.0], 4).unwrap()),
-            "3*(s1/s2) + -1"
-        );
+        assert_eq!(dsp_codegen::infix::print(&form.build(&[3.0, -1.0], 4).unwrap()), "3*(s1/s2) + -1");
     }
 }

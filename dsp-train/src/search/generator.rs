@@ -117,22 +117,13 @@ impl Generator {
                 parent_slot[k] = parent_slots - 1;
             }
         }
-        let shape = Shape {
-            hidden,
-            tokens,
-            parent_slots,
-            sibling_slots: tokens + 1,
-        };
+        let shape = Shape { hidden, tokens, parent_slots, sibling_slots: tokens + 1 };
         let mut params = vec![0.0; shape.len()];
         let limit = (6.0 / (hidden + tokens) as f64).sqrt();
         for w in &mut params[shape.wo()..shape.bo()] {
             *w = rng.gen_range(-limit..limit);
         }
-        Generator {
-            shape,
-            params,
-            parent_slot,
-        }
+        Generator { shape, params, parent_slot }
     }
 
     pub fn params(&self) -> &[f64] {
@@ -148,9 +139,7 @@ impl Generator {
     }
 
     fn input_slots(&self, r: Relatives) -> (usize, usize) {
-        let parent = r.parent.map_or(self.shape.parent_slots - 1, |p| {
-            self.parent_slot[usize::from(p)]
-        });
+        let parent = r.parent.map_or(self.shape.parent_slots - 1, |p| self.parent_slot[usize::from(p)]);
         let sibling = r.sibling.map_or(self.shape.tokens, usize::from);
         (parent, self.shape.parent_slots + sibling)
     }
@@ -159,10 +148,7 @@ impl Generator {
     fn preactivations(&self, (p, s): (usize, usize), h: &[f64], z: &mut [f64]) {
         let g = self.shape.gates();
         let (wx, wh, b) = (self.shape.wx(), self.shape.wh(), self.shape.bias());
-        let rows = (
-            &self.params[wx + p * g..wx + (p + 1) * g],
-            &self.params[wx + s * g..wx + (s + 1) * g],
-        );
+        let rows = (&self.params[wx + p * g..wx + (p + 1) * g], &self.params[wx + s * g..wx + (s + 1) * g]);
         for (k, zk) in z.iter_mut().enumerate() {
             *zk = rows.0[k] + rows.1[k] + self.params[b + k];
         }
@@ -259,14 +245,7 @@ impl Generator {
             }
             discount *= gamma;
         }
-        trees
-            .into_iter()
-            .zip(entropy)
-            .map(|(t, entropy)| Sample {
-                tokens: t.tokens().to_vec(),
-                entropy,
-            })
-            .collect()
+        trees.into_iter().zip(entropy).map(|(t, entropy)| Sample { tokens: t.tokens().to_vec(), entropy }).collect()
     }
 
     /// Replays the sampling of `tokens`, keeping what backpropagation needs.
@@ -283,8 +262,7 @@ impl Generator {
         for &token in tokens {
             let (parent, sibling) = self.input_slots(tree.relatives());
             self.preactivations((parent, sibling), &h, &mut z);
-            let (mut i, mut g, mut f, mut o) =
-                (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            let (mut i, mut g, mut f, mut o) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
             self.cell(&z, &mut c, &mut h, Some((&mut i, &mut g, &mut f, &mut o)));
             self.output(&h, &mut logits);
             prior.logits(&tree, &mut adjust);
@@ -308,13 +286,7 @@ impl Generator {
     }
 
     /// `-log p(tokens)` and the discounted entropy `sum_t gamma^t H_t` of one expression.
-    pub fn neglogp_and_entropy(
-        &self,
-        library: &Library,
-        prior: &Prior,
-        tokens: &[u8],
-        gamma: f64,
-    ) -> (f64, f64) {
+    pub fn neglogp_and_entropy(&self, library: &Library, prior: &Prior, tokens: &[u8], gamma: f64) -> (f64, f64) {
         let steps = self.trace(library, prior, tokens);
         let mut nlp = 0.0;
         let mut entropy = 0.0;
@@ -421,23 +393,13 @@ fn softmax_with_entropy(logits: &[f64], adjust: &[f64]) -> (Vec<f64>, Vec<f64>, 
     let log_sum = sum.ln() + max;
     let log_probs: Vec<f64> = z.iter().map(|&v| v - log_sum).collect();
     let probs: Vec<f64> = log_probs.iter().map(|&lp| lp.exp()).collect();
-    let entropy = -probs
-        .iter()
-        .zip(&log_probs)
-        .filter(|(p, _)| **p > 0.0)
-        .map(|(p, lp)| p * lp)
-        .sum::<f64>();
+    let entropy = -probs.iter().zip(&log_probs).filter(|(p, _)| **p > 0.0).map(|(p, lp)| p * lp).sum::<f64>();
     (probs, log_probs, entropy)
 }
 
 /// Draws an index from the softmax of `logits + adjust` by inverting its cumulative sum;
 /// returns it with the distribution's entropy.
-fn sample_categorical(
-    logits: &[f64],
-    adjust: &[f64],
-    weights: &mut [f64],
-    rng: &mut ChaCha12Rng,
-) -> (usize, f64) {
+fn sample_categorical(logits: &[f64], adjust: &[f64], weights: &mut [f64], rng: &mut ChaCha12Rng) -> (usize, f64) {
     let mut max = f64::NEG_INFINITY;
     for (w, (a, b)) in weights.iter_mut().zip(logits.iter().zip(adjust)) {
         *w = a + b;
@@ -486,25 +448,15 @@ impl Adam {
     const EPSILON: f64 = 1e-8;
 
     pub fn new(size: usize, learning_rate: f64) -> Adam {
-        Adam {
-            learning_rate,
-            m: vec![0.0; size],
-            v: vec![0.0; size],
-            t: 0,
-        }
+        Adam { learning_rate, m: vec![0.0; size], v: vec![0.0; size], t: 0 }
     }
 
     /// One step of gradient descent on `params` along `grad`.
     pub fn step(&mut self, params: &mut [f64], grad: &[f64]) {
         self.t += 1;
         let t = self.t as i32;
-        let lr =
-            self.learning_rate * (1.0 - Self::BETA2.powi(t)).sqrt() / (1.0 - Self::BETA1.powi(t));
-        for ((p, g), (m, v)) in params
-            .iter_mut()
-            .zip(grad)
-            .zip(self.m.iter_mut().zip(self.v.iter_mut()))
-        {
+        let lr = self.learning_rate * (1.0 - Self::BETA2.powi(t)).sqrt() / (1.0 - Self::BETA1.powi(t));
+        for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(self.m.iter_mut().zip(self.v.iter_mut())) {
             *m = Self::BETA1 * *m + (1.0 - Self::BETA1) * g;
             *v = Self::BETA2 * *v + (1.0 - Self::BETA2) * g * g;
             *p -= lr * *m / (v.sqrt() + Self::EPSILON);
@@ -520,18 +472,12 @@ mod tests {
     use crate::search::prior::{PriorConfig, SoftLength};
 
     fn setup() -> (Library, Prior, Generator) {
-        let ops: Vec<String> = ["add", "sub", "mul", "div", "sin", "cos", "exp", "log"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let ops: Vec<String> =
+            ["add", "sub", "mul", "div", "sin", "cos", "exp", "log"].iter().map(|s| s.to_string()).collect();
         let library = Library::new(&ops, &[0.1, 1.0, 5.0], 3).unwrap();
         let config = PriorConfig {
             uniform_arity: true,
-            soft_length: Some(SoftLength {
-                loc: 10.0,
-                variance: 20.0,
-                terminal_only_when_completing: true,
-            }),
+            soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
             min_length: 4,
             max_length: 30,
             no_inverse_child: true,
@@ -565,8 +511,7 @@ mod tests {
         };
         let mut grad = vec![0.0; generator.params().len()];
         for s in &samples {
-            generator
-                .accumulate_gradient(&library, &prior, &s.tokens, w_nll, w_ent, gamma, &mut grad);
+            generator.accumulate_gradient(&library, &prior, &s.tokens, w_nll, w_ent, gamma, &mut grad);
         }
         let mut worst: f64 = 0.0;
         let mut checked = 0;

@@ -67,36 +67,22 @@ impl Library {
             if !c.is_finite() {
                 return Err(LibraryError(format!("constant {c} is not finite")));
             }
-            if consts
-                .iter()
-                .filter(|&&d| d.to_bits() == c.to_bits())
-                .count()
-                > 1
-            {
+            if consts.iter().filter(|&&d| d.to_bits() == c.to_bits()).count() > 1 {
                 return Err(LibraryError(format!("constant {c} is listed twice")));
             }
             tokens.push(LibraryToken::Const(c));
         }
         if n_inputs == 0 || n_inputs > 255 {
-            return Err(LibraryError(format!(
-                "{n_inputs} inputs: a library has 1 to 255"
-            )));
+            return Err(LibraryError(format!("{n_inputs} inputs: a library has 1 to 255")));
         }
         tokens.extend((0..n_inputs).map(|i| LibraryToken::Input(i as u8)));
         if !tokens.iter().any(|t| t.arity() > 0) {
             return Err(LibraryError("the library has no operator".into()));
         }
         if tokens.len() > 250 {
-            return Err(LibraryError(format!(
-                "{} tokens: a library has at most 250",
-                tokens.len()
-            )));
+            return Err(LibraryError(format!("{} tokens: a library has at most 250", tokens.len())));
         }
-        Ok(Library {
-            tokens,
-            consts: consts.to_vec(),
-            n_inputs,
-        })
+        Ok(Library { tokens, consts: consts.to_vec(), n_inputs })
     }
 
     pub fn len(&self) -> usize {
@@ -141,11 +127,7 @@ impl Library {
                 LibraryToken::Op(op) => Token::Op(op),
                 LibraryToken::Input(k) => Token::Input(k),
                 LibraryToken::Const(c) => {
-                    let slot = self
-                        .consts
-                        .iter()
-                        .position(|d| d.to_bits() == c.to_bits())
-                        .unwrap_or(0);
+                    let slot = self.consts.iter().position(|d| d.to_bits() == c.to_bits()).unwrap_or(0);
                     Token::Const(slot as u16)
                 }
             })
@@ -163,16 +145,11 @@ impl Library {
             })
             .collect();
         // Sequences come from the sampler, whose constraints only complete valid trees.
-        Expr::new(terms, self.n_inputs)
-            .unwrap_or_else(|e| panic!("sampler produced an invalid expression: {e}"))
+        Expr::new(terms, self.n_inputs).unwrap_or_else(|e| panic!("sampler produced an invalid expression: {e}"))
     }
 
     /// Names for policy.json's `library` field: op names and constants.
     pub fn names(&self) -> Vec<String> {
-        self.tokens
-            .iter()
-            .filter(|t| !matches!(t, LibraryToken::Input(_)))
-            .map(|t| t.name())
-            .collect()
+        self.tokens.iter().filter(|t| !matches!(t, LibraryToken::Input(_))).map(|t| t.name()).collect()
     }
 }

@@ -11,6 +11,7 @@ pub mod library;
 pub mod prior;
 pub mod reward;
 pub mod run;
+pub mod simplify;
 
 use rayon::prelude::*;
 
@@ -49,9 +50,7 @@ pub struct Search {
 
 impl Search {
     pub fn new(env_id: &str, config: SearchConfig) -> Result<Search, SearchError> {
-        config
-            .validate()
-            .map_err(|e| SearchError(format!("config: {e}")))?;
+        config.validate().map_err(|e| SearchError(format!("config: {e}")))?;
         let registration = env::lookup(env_id).map_err(|e| SearchError(e.to_string()))?;
         let env = env::make(env_id).map_err(|e| SearchError(e.to_string()))?;
         let spec = env.spec().clone();
@@ -62,34 +61,16 @@ impl Search {
                 spec.action_size()
             )));
         }
-        let library = Library::new(
-            &config.library.ops,
-            &config.library.constants,
-            spec.observation_size,
-        )
-        .map_err(|e| SearchError(format!("config: library: {e}")))?;
+        let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)
+            .map_err(|e| SearchError(format!("config: library: {e}")))?;
         let prior = Prior::new(&library, config.prior.clone());
-        let reward = RewardFunction::new(
-            registration,
-            library.clone(),
-            spec.action_bounds[0],
-            config.train_seeds(),
-        );
-        Ok(Search {
-            config,
-            registration,
-            spec,
-            library,
-            prior,
-            reward,
-        })
+        let reward = RewardFunction::new(registration, library.clone(), spec.action_bounds[0], config.train_seeds());
+        Ok(Search { config, registration, spec, library, prior, reward })
     }
 
     /// Fresh states for every restart.
     pub fn initial_states(&self) -> Vec<RunState> {
-        (0..self.config.restarts)
-            .map(|r| RunState::new(&self.config, &self.library, r))
-            .collect()
+        (0..self.config.restarts).map(|r| RunState::new(&self.config, &self.library, r)).collect()
     }
 
     /// Runs (or continues) every restart, in parallel.
@@ -97,16 +78,7 @@ impl Search {
         let scale = self.config.scale_rewards.then_some(self.spec.reward_scale);
         states.par_iter_mut().for_each(|state| {
             let mut cache = RewardCache::new();
-            run::run(
-                &self.config,
-                &self.library,
-                &self.prior,
-                &self.reward,
-                scale,
-                state,
-                &mut cache,
-                observer,
-            );
+            run::run(&self.config, &self.library, &self.prior, &self.reward, scale, state, &mut cache, observer);
         });
     }
 
@@ -119,8 +91,7 @@ impl Search {
                     None => true,
                     Some((_, b)) => {
                         candidate.reward > b.reward
-                            || (candidate.reward == b.reward
-                                && candidate.tokens.len() < b.tokens.len())
+                            || (candidate.reward == b.reward && candidate.tokens.len() < b.tokens.len())
                     }
                 };
                 if wins {
@@ -148,47 +119,38 @@ impl Search {
     /// Constant optimization (if enabled) and held-out evaluation of the best expression;
     /// returns the final policy with its provenance.
     pub fn finish(&self, states: &[RunState]) -> Result<Finished, SearchError> {
-        let (restart, best) = self
-            .best(states)
-            .ok_or_else(|| SearchError("no expression was evaluated".into()))?;
+        let (restart, best) = self.best(states).ok_or_else(|| SearchError("no expression was evaluated".into()))?;
         let found = self.policy(&best.tokens);
         let c = &self.config;
         let heldout = |p: &PolicyFile| {
-            evaluate(
-                p,
-                &self.registration,
-                c.evaluation.first_seed,
-                c.evaluation.episodes,
-                FloatType::F64,
-            )
-            .map_err(|e: EvalError| SearchError(e.to_string()))
+            evaluate(p, &self.registration, c.evaluation.first_seed, c.evaluation.episodes, FloatType::F64)
+                .map_err(|e: EvalError| SearchError(e.to_string()))
         };
         let before = heldout(&found)?;
         let mut policy = found.clone();
         let mut optimization = None;
+        let mut simplified_text = None;
         if c.constant_optimization.enabled {
-            let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64)
-                .map(|i| c.train_seed + i)
-                .collect();
-            let result = constants::optimize(
-                &found,
-                0,
-                &self.registration,
-                &seeds,
-                c.constant_optimization.evaluations,
-                c.seed,
-            )
-            .map_err(|e| SearchError(e.to_string()))?;
-            if result.improved {
+            // Constants are fitted on the simplified expression (like terms collected, so each
+            // coefficient is one parameter), on more episodes than training used; the result
+            // replaces the found expression only if it does better on those episodes.
+            let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64).map(|i| c.train_seed + i).collect();
+            let found_score = constants::mean_return_on(&found, &self.registration, &seeds);
+            let mut start = found.clone();
+            if ["add", "sub", "mul"].iter().all(|op| self.library.names().iter().any(|n| n == op)) {
+                start.actions[0] = simplify::simplify(&found.actions[0]);
+                simplified_text = Some(dsp_codegen::infix::print(&start.actions[0]));
+            }
+            let result =
+                constants::optimize(&start, 0, &self.registration, &seeds, c.constant_optimization.evaluations, c.seed)
+                    .map_err(|e| SearchError(e.to_string()))?;
+            let improved = result.after > found_score;
+            if improved {
                 policy.actions[0] = result.expr.clone();
             }
-            optimization = Some(result);
+            optimization = Some(constants::Optimized { before: found_score, improved, ..result });
         }
-        let after = if optimization.as_ref().is_some_and(|o| o.improved) {
-            heldout(&policy)?
-        } else {
-            before
-        };
+        let after = if optimization.as_ref().is_some_and(|o| o.improved) { heldout(&policy)? } else { before };
         let evaluation = |s: &ReturnStats| Evaluation {
             episodes: s.episodes,
             first_seed: c.evaluation.first_seed,
@@ -200,10 +162,10 @@ impl Search {
         };
         let mut extra = serde_json::Map::new();
         extra.insert("restart".into(), restart.into());
-        extra.insert(
-            "expression_found".into(),
-            dsp_codegen::infix::print(&found.actions[0]).into(),
-        );
+        extra.insert("expression_found".into(), dsp_codegen::infix::print(&found.actions[0]).into());
+        if let Some(text) = simplified_text {
+            extra.insert("expression_simplified".into(), text.into());
+        }
         if let Some(o) = &optimization {
             extra.insert(
                 "constant_optimization".into(),
@@ -221,9 +183,7 @@ impl Search {
             seed: Some(c.seed),
             train_reward: Some(best.reward),
             heldout: Some(evaluation(&after)),
-            heldout_before_constant_optimization: optimization
-                .as_ref()
-                .map(|_| evaluation(&before)),
+            heldout_before_constant_optimization: optimization.as_ref().map(|_| evaluation(&before)),
             config: serde_json::to_value(c).ok(),
             extra: extra.into_iter().collect(),
         });

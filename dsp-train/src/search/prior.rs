@@ -77,13 +77,7 @@ pub struct PartialTree {
 
 impl Default for PartialTree {
     fn default() -> Self {
-        PartialTree {
-            tokens: Vec::new(),
-            open: Vec::new(),
-            dangling: 1,
-            open_trig: 0,
-            has_input: false,
-        }
+        PartialTree { tokens: Vec::new(), open: Vec::new(), dangling: 1, open_trig: 0, has_input: false }
     }
 }
 
@@ -110,14 +104,10 @@ impl PartialTree {
 
     pub fn relatives(&self) -> Relatives {
         match self.open.last() {
-            None => Relatives {
-                parent: None,
-                sibling: None,
-            },
-            Some(top) => Relatives {
-                parent: Some(top.token),
-                sibling: if top.done > 0 { top.first_child } else { None },
-            },
+            None => Relatives { parent: None, sibling: None },
+            Some(top) => {
+                Relatives { parent: Some(top.token), sibling: if top.done > 0 { top.first_child } else { None } }
+            }
         }
     }
 
@@ -140,12 +130,7 @@ impl PartialTree {
                     self.open_trig += 1;
                 }
             }
-            self.open.push(Open {
-                token,
-                arity: t.arity() as u8,
-                done: 0,
-                first_child: None,
-            });
+            self.open.push(Open { token, arity: t.arity() as u8, done: 0, first_child: None });
             return;
         }
         // A terminal completes its subtree, and possibly its ancestors'.
@@ -179,22 +164,8 @@ impl Prior {
     pub fn new(library: &Library, config: PriorConfig) -> Prior {
         let arities: Vec<usize> = library.tokens().iter().map(|t| t.arity()).collect();
         let count = |k: usize| arities.iter().filter(|&&a| a == k).count() as f64;
-        let arity_logits = arities
-            .iter()
-            .map(|&a| {
-                if config.uniform_arity {
-                    -count(a).ln()
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        Prior {
-            config,
-            arity_logits,
-            arities,
-            kinds: library.tokens().to_vec(),
-        }
+        let arity_logits = arities.iter().map(|&a| if config.uniform_arity { -count(a).ln() } else { 0.0 }).collect();
+        Prior { config, arity_logits, arities, kinds: library.tokens().to_vec() }
     }
 
     pub fn config(&self) -> &PriorConfig {
@@ -212,11 +183,7 @@ impl Prior {
         let parent = tree.relatives().parent.map(|p| self.kinds[usize::from(p)]);
         let soft = c.soft_length.map(|s| {
             let position = (i + 1) as f64;
-            (
-                position,
-                -(position - s.loc).powi(2) / (2.0 * s.variance),
-                s,
-            )
+            (position, -(position - s.loc).powi(2) / (2.0 * s.variance), s)
         });
         for (k, slot) in out.iter_mut().enumerate() {
             let arity = self.arities[k];
@@ -226,8 +193,7 @@ impl Prior {
                 if arity == 2 && position > s.loc {
                     logit += adjust;
                 }
-                if arity == 0 && position < s.loc && (completes || !s.terminal_only_when_completing)
-                {
+                if arity == 0 && position < s.loc && (completes || !s.terminal_only_when_completing) {
                     logit += adjust;
                 }
             }
@@ -241,16 +207,8 @@ impl Prior {
                     {
                         true
                     }
-                    (LibraryToken::Op(op), _)
-                        if c.no_nested_trig && is_trig(op) && tree.open_trig > 0 =>
-                    {
-                        true
-                    }
-                    (LibraryToken::Const(_), _)
-                        if c.require_input && completes && !tree.has_input =>
-                    {
-                        true
-                    }
+                    (LibraryToken::Op(op), _) if c.no_nested_trig && is_trig(op) && tree.open_trig > 0 => true,
+                    (LibraryToken::Const(_), _) if c.require_input && completes && !tree.has_input => true,
                     _ => false,
                 };
             *slot = if forbidden { f64::NEG_INFINITY } else { logit };
@@ -267,23 +225,17 @@ mod tests {
     use crate::search::generator::Generator;
 
     fn library() -> Library {
-        let ops: Vec<String> = [
-            "add", "sub", "mul", "div", "sin", "cos", "exp", "log", "neg", "square", "sqrt",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+        let ops: Vec<String> = ["add", "sub", "mul", "div", "sin", "cos", "exp", "log", "neg", "square", "sqrt"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
         Library::new(&ops, &[0.1, 1.0, 5.0], 4).unwrap()
     }
 
     fn config() -> PriorConfig {
         PriorConfig {
             uniform_arity: true,
-            soft_length: Some(SoftLength {
-                loc: 10.0,
-                variance: 20.0,
-                terminal_only_when_completing: true,
-            }),
+            soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
             min_length: 4,
             max_length: 30,
             no_inverse_child: true,
@@ -300,11 +252,7 @@ mod tests {
         let generator = Generator::new(&library, 8, &mut rng);
         let samples = generator.sample(&library, &prior, 5, 1.0, &mut rng);
         for s in samples {
-            assert!(
-                s.tokens.len() >= 4 && s.tokens.len() <= 30,
-                "{:?}",
-                s.tokens
-            );
+            assert!(s.tokens.len() >= 4 && s.tokens.len() <= 30, "{:?}", s.tokens);
         }
     }
 }
@@ -320,21 +268,14 @@ mod sampled_tests {
     use crate::search::generator::Generator;
 
     fn full_library() -> Library {
-        let ops: Vec<String> = dsp_runtime::Op::ALL
-            .iter()
-            .map(|o| o.name().to_string())
-            .collect();
+        let ops: Vec<String> = dsp_runtime::Op::ALL.iter().map(|o| o.name().to_string()).collect();
         Library::new(&ops, &[0.1, 1.0, 5.0], 3).unwrap()
     }
 
     fn paper_config() -> PriorConfig {
         PriorConfig {
             uniform_arity: true,
-            soft_length: Some(SoftLength {
-                loc: 10.0,
-                variance: 20.0,
-                terminal_only_when_completing: true,
-            }),
+            soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
             min_length: 4,
             max_length: 30,
             no_inverse_child: true,
@@ -378,12 +319,7 @@ mod sampled_tests {
             let t = &s.tokens;
             assert!((4..=30).contains(&t.len()), "length {}: {t:?}", t.len());
             let expr = library.expr(t); // panics unless a valid expression
-            assert!(
-                expr.terms()
-                    .iter()
-                    .any(|x| matches!(x, dsp_codegen::Term::Input(_))),
-                "no input: {t:?}"
-            );
+            assert!(expr.terms().iter().any(|x| matches!(x, dsp_codegen::Term::Input(_))), "no input: {t:?}");
             let parent = parents(&library, t);
             for (i, &tok) in t.iter().enumerate() {
                 let LibraryToken::Op(op) = library.token(tok) else {
@@ -391,10 +327,7 @@ mod sampled_tests {
                 };
                 if let Some(p) = parent[i] {
                     if let LibraryToken::Op(po) = library.token(t[p]) {
-                        assert!(
-                            !(po.arity() == 1 && inverse(po) == Some(op)),
-                            "{po}({op}(...)) in {t:?}"
-                        );
+                        assert!(!(po.arity() == 1 && inverse(po) == Some(op)), "{po}({op}(...)) in {t:?}");
                     }
                 }
                 if is_trig(op) {
@@ -443,13 +376,8 @@ mod sampled_tests {
     /// (position, operands missing): with only the arity prior, the soft length prior and the
     /// length constraints, the next token's arity depends on nothing else.
     fn length_distribution(library: &Library, prior: &Prior, max: usize) -> Vec<f64> {
-        let by_arity: Vec<Vec<u8>> = (0..3)
-            .map(|a| {
-                (0..library.len() as u8)
-                    .filter(|&t| library.arity(t) == a)
-                    .collect()
-            })
-            .collect();
+        let by_arity: Vec<Vec<u8>> =
+            (0..3).map(|a| (0..library.len() as u8).filter(|&t| library.arity(t) == a).collect()).collect();
         let mut mass = vec![vec![0.0; max + 2]; max + 1]; // mass[i][d]: i tokens placed, d missing
         mass[0][1] = 1.0;
         let mut lengths = vec![0.0; max + 1];
@@ -481,8 +409,7 @@ mod sampled_tests {
                 let weights: Vec<f64> = adjust.iter().map(|l| (l - max_logit).exp()).collect();
                 let total: f64 = weights.iter().sum();
                 for (a, tokens) in by_arity.iter().enumerate() {
-                    let pa: f64 =
-                        tokens.iter().map(|&t| weights[usize::from(t)]).sum::<f64>() / total;
+                    let pa: f64 = tokens.iter().map(|&t| weights[usize::from(t)]).sum::<f64>() / total;
                     let nd = d + a - 1;
                     if nd == 0 {
                         lengths[i + 1] += p * pa;
@@ -499,16 +426,8 @@ mod sampled_tests {
     fn sampled_lengths_follow_the_distribution_the_prior_defines() {
         let library = full_library();
         for soft in [
-            Some(SoftLength {
-                loc: 10.0,
-                variance: 20.0,
-                terminal_only_when_completing: false,
-            }),
-            Some(SoftLength {
-                loc: 10.0,
-                variance: 5.0,
-                terminal_only_when_completing: true,
-            }),
+            Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: false }),
+            Some(SoftLength { loc: 10.0, variance: 5.0, terminal_only_when_completing: true }),
             None,
         ] {
             let config = PriorConfig {
@@ -528,16 +447,8 @@ mod sampled_tests {
             for s in generator.sample(&library, &prior, n, 1.0, &mut rng) {
                 counts[s.tokens.len()] += 1;
             }
-            let tv: f64 = counts
-                .iter()
-                .zip(&exact)
-                .map(|(&c, &p)| (c as f64 / n as f64 - p).abs())
-                .sum::<f64>()
-                / 2.0;
-            assert!(
-                tv < 0.02,
-                "{soft:?}: total variation {tv} between sampled and exact length distributions"
-            );
+            let tv: f64 = counts.iter().zip(&exact).map(|(&c, &p)| (c as f64 / n as f64 - p).abs()).sum::<f64>() / 2.0;
+            assert!(tv < 0.02, "{soft:?}: total variation {tv} between sampled and exact length distributions");
         }
     }
 }

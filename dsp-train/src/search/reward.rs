@@ -38,28 +38,15 @@ pub struct Worker {
 
 impl RewardFunction {
     /// Rewards for single-action policies of `registration`'s environment.
-    pub fn new(
-        registration: Registration,
-        library: Library,
-        bounds: (f64, f64),
-        seeds: Vec<u64>,
-    ) -> RewardFunction {
-        RewardFunction {
-            registration,
-            library,
-            bounds,
-            seeds,
-        }
+    pub fn new(registration: Registration, library: Library, bounds: (f64, f64), seeds: Vec<u64>) -> RewardFunction {
+        RewardFunction { registration, library, bounds, seeds }
     }
 
     fn make_env(&self) -> Box<dyn Env> {
         // The registration was checked to be available when the search was set up.
-        self.registration.make().unwrap_or_else(|| {
-            panic!(
-                "{} is not available in this build",
-                self.registration.qualified_id()
-            )
-        })
+        self.registration
+            .make()
+            .unwrap_or_else(|| panic!("{} is not available in this build", self.registration.qualified_id()))
     }
 
     pub fn seeds(&self) -> &[u64] {
@@ -77,15 +64,8 @@ impl RewardFunction {
             programs: &programs,
         };
         // Sampled sequences are complete, in-range expressions: encoding cannot fail.
-        let mut bytes = vec![
-            0;
-            parts
-                .encoded_len()
-                .unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"))
-        ];
-        parts
-            .encode(&mut bytes)
-            .unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"));
+        let mut bytes = vec![0; parts.encoded_len().unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"))];
+        parts.encode(&mut bytes).unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"));
         bytes
     }
 }
@@ -109,17 +89,11 @@ impl Scorer for RewardFunction {
 
     fn score(&self, w: &mut Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {
         let bytes = self.bytecode(tokens);
-        let policy = Policy::<f64>::decode(&bytes)
-            .unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
+        let policy = Policy::<f64>::decode(&bytes).unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
         let lanes = self.seeds.len();
         let n_obs = policy.n_inputs();
         w.scratch.resize(policy.stack_depth() * lanes, 0.0);
-        for (k, (env, obs)) in w
-            .envs
-            .iter_mut()
-            .zip(w.obs.chunks_exact_mut(n_obs))
-            .enumerate()
-        {
+        for (k, (env, obs)) in w.envs.iter_mut().zip(w.obs.chunks_exact_mut(n_obs)).enumerate() {
             env.reset(self.seeds[k], obs);
         }
         w.returns.fill(0.0);

@@ -58,29 +58,14 @@ impl HallOfFame {
         if self.entries.iter().any(|e| e.tokens == tokens) {
             return;
         }
-        let better = |a: &Scored, reward: f64, len: usize| {
-            a.reward > reward || (a.reward == reward && a.tokens.len() <= len)
-        };
-        if self.entries.len() == capacity
-            && self
-                .entries
-                .last()
-                .is_some_and(|last| better(last, reward, tokens.len()))
+        let better =
+            |a: &Scored, reward: f64, len: usize| a.reward > reward || (a.reward == reward && a.tokens.len() <= len);
+        if self.entries.len() == capacity && self.entries.last().is_some_and(|last| better(last, reward, tokens.len()))
         {
             return;
         }
-        let at = self
-            .entries
-            .iter()
-            .position(|e| !better(e, reward, tokens.len()))
-            .unwrap_or(self.entries.len());
-        self.entries.insert(
-            at,
-            Scored {
-                tokens: tokens.to_vec(),
-                reward,
-            },
-        );
+        let at = self.entries.iter().position(|e| !better(e, reward, tokens.len())).unwrap_or(self.entries.len());
+        self.entries.insert(at, Scored { tokens: tokens.to_vec(), reward });
         self.entries.truncate(capacity);
     }
 
@@ -107,15 +92,7 @@ impl RunState {
         let mut rng = ChaCha12Rng::seed_from_u64(config.seed.wrapping_add(restart as u64));
         let generator = Generator::new(library, config.hidden, &mut rng);
         let adam = Adam::new(generator.params().len(), config.learning_rate);
-        RunState {
-            restart,
-            iteration: 0,
-            generator,
-            adam,
-            rng,
-            hall: HallOfFame::default(),
-            log: Vec::new(),
-        }
+        RunState { restart, iteration: 0, generator, adam, rng, hall: HallOfFame::default(), log: Vec::new() }
     }
 
     pub fn best(&self) -> Option<&Scored> {
@@ -146,12 +123,7 @@ pub fn quantile_higher(values: &[f64], q: f64) -> f64 {
 /// above the quantile, each weighted by `reward - quantile`.
 pub fn risk_seeking_selection(rewards: &[f64], epsilon: f64) -> (f64, Vec<(usize, f64)>) {
     let threshold = quantile_higher(rewards, 1.0 - epsilon);
-    let kept = rewards
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| **r >= threshold)
-        .map(|(i, r)| (i, r - threshold))
-        .collect();
+    let kept = rewards.iter().enumerate().filter(|(_, r)| **r >= threshold).map(|(i, r)| (i, r - threshold)).collect();
     (threshold, kept)
 }
 
@@ -170,12 +142,7 @@ pub trait Scorer: Sync {
     fn worker(&self) -> Self::Worker;
     /// The expression's reward; a scorer may instead return `Below(b)` as soon as it can prove
     /// the reward is at most `b < threshold()` (the threshold may rise while it runs).
-    fn score(
-        &self,
-        worker: &mut Self::Worker,
-        tokens: &[u8],
-        threshold: &dyn Fn() -> f64,
-    ) -> Outcome;
+    fn score(&self, worker: &mut Self::Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome;
 }
 
 /// The risk-seeking loss of a batch (method.md section 6), from the kept samples' advantages
@@ -186,11 +153,7 @@ pub trait Scorer: Sync {
 /// [`Generator::accumulate_gradient`] with weights `advantage / n` and `eta / n`.
 pub fn risk_seeking_loss(kept: &[(f64, f64, f64)], eta: f64) -> f64 {
     let n = kept.len() as f64;
-    let pg: f64 = kept
-        .iter()
-        .map(|(advantage, nlp, _)| advantage * nlp)
-        .sum::<f64>()
-        / n;
+    let pg: f64 = kept.iter().map(|(advantage, nlp, _)| advantage * nlp).sum::<f64>() / n;
     let entropy: f64 = kept.iter().map(|(_, _, h)| h).sum::<f64>() / n;
     pg - eta * entropy
 }
@@ -202,9 +165,7 @@ pub struct RewardCache {
 
 impl RewardCache {
     pub fn new() -> RewardCache {
-        RewardCache {
-            scores: HashMap::new(),
-        }
+        RewardCache { scores: HashMap::new() }
     }
 }
 
@@ -271,11 +232,7 @@ fn score_batch<S: Scorer>(
         }
     }
     distinct.sort_by(|a, b| b.1.cmp(&a.1));
-    let mut threshold = Threshold {
-        k,
-        known: Vec::new(),
-        hall_bar,
-    };
+    let mut threshold = Threshold { k, known: Vec::new(), hall_bar };
     let mut start = f64::NEG_INFINITY;
     for &(t, c) in &distinct {
         if let Some(Outcome::Exact(r)) = cache.scores.get(t) {
@@ -350,30 +307,16 @@ pub fn run<S: Scorer>(
         if observer.should_stop() {
             break;
         }
-        let batch = state
-            .generator
-            .sample(library, prior, m, config.entropy_gamma, &mut state.rng);
+        let batch = state.generator.sample(library, prior, m, config.entropy_gamma, &mut state.rng);
         let tokens: Vec<&[u8]> = batch.iter().map(|s| s.tokens.as_slice()).collect();
         let hall_bar = if state.hall.entries.len() == config.hall_of_fame {
-            state
-                .hall
-                .entries
-                .last()
-                .map_or(f64::NEG_INFINITY, |e| e.reward)
+            state.hall.entries.last().map_or(f64::NEG_INFINITY, |e| e.reward)
         } else {
             f64::NEG_INFINITY
         };
         let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, cache);
-        let exact: Vec<Option<f64>> = outcomes
-            .iter()
-            .map(|o| {
-                if let Outcome::Exact(r) = o {
-                    Some(*r)
-                } else {
-                    None
-                }
-            })
-            .collect();
+        let exact: Vec<Option<f64>> =
+            outcomes.iter().map(|o| if let Outcome::Exact(r) = o { Some(*r) } else { None }).collect();
         for (s, r) in batch.iter().zip(&exact) {
             if let Some(r) = r {
                 state.hall.offer(config.hall_of_fame, &s.tokens, *r);
@@ -386,10 +329,7 @@ pub fn run<S: Scorer>(
             Some((lo, hi)) => (r - lo) / (hi - lo),
             None => r,
         };
-        let scaled: Vec<f64> = exact
-            .iter()
-            .map(|r| r.map_or(f64::NEG_INFINITY, scale))
-            .collect();
+        let scaled: Vec<f64> = exact.iter().map(|r| r.map_or(f64::NEG_INFINITY, scale)).collect();
         let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
         let n_kept = kept.len() as f64;
         let mut grad = vec![0.0; state.generator.params().len()];
@@ -427,8 +367,7 @@ pub fn run<S: Scorer>(
             mean: known.iter().sum::<f64>() / known.len().max(1) as f64,
             screened: exact.iter().filter(|r| r.is_none()).count(),
             entropy: batch.iter().map(|s| s.entropy).sum::<f64>() / batch.len() as f64,
-            mean_length: batch.iter().map(|s| s.tokens.len()).sum::<usize>() as f64
-                / batch.len() as f64,
+            mean_length: batch.iter().map(|s| s.tokens.len()).sum::<usize>() as f64 / batch.len() as f64,
             unique,
             evaluated,
             seconds: offset + start.elapsed().as_secs_f64(),
@@ -461,9 +400,7 @@ mod tests {
         type Worker = ();
         fn worker(&self) {}
         fn score(&self, _: &mut (), tokens: &[u8], _: &dyn Fn() -> f64) -> Outcome {
-            Outcome::Exact(
-                tokens.iter().filter(|&&t| t == 5).count() as f64 - 0.1 * tokens.len() as f64,
-            )
+            Outcome::Exact(tokens.iter().filter(|&&t| t == 5).count() as f64 - 0.1 * tokens.len() as f64)
         }
     }
 
@@ -504,39 +441,17 @@ mod tests {
         let mut config = SearchConfig::default();
         config.budget = 100 * config.batch_size;
         let library = Library::new(&["add".into(), "mul".into(), "sin".into()], &[1.0], 3).unwrap();
-        assert_eq!(
-            library.token(5),
-            super::super::library::LibraryToken::Input(1)
-        );
+        assert_eq!(library.token(5), super::super::library::LibraryToken::Input(1));
         let prior = Prior::new(&library, config.prior.clone());
         let mut state = RunState::new(&config, &library, 0);
-        run(
-            &config,
-            &library,
-            &prior,
-            &CountS2,
-            None,
-            &mut state,
-            &mut RewardCache::new(),
-            &Quiet,
-        );
+        run(&config, &library, &prior, &CountS2, None, &mut state, &mut RewardCache::new(), &Quiet);
         let first = &state.log[0];
         let last = state.log.last().unwrap();
         eprintln!(
             "mean {} -> {}, quantile {} -> {}, entropy {} -> {}",
             first.mean, last.mean, first.quantile, last.quantile, first.entropy, last.entropy
         );
-        assert!(
-            last.mean > first.mean + 1.0,
-            "mean reward {} -> {}",
-            first.mean,
-            last.mean
-        );
-        assert!(
-            last.quantile > first.quantile,
-            "quantile {} -> {}",
-            first.quantile,
-            last.quantile
-        );
+        assert!(last.mean > first.mean + 1.0, "mean reward {} -> {}", first.mean, last.mean);
+        assert!(last.quantile > first.quantile, "quantile {} -> {}", first.quantile, last.quantile);
     }
 }

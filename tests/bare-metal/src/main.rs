@@ -31,29 +31,20 @@ fn run<T: dsp_runtime::Precision>(len: usize, obs_value: T) -> T {
     let n_in = policy.n_inputs().min(16);
     let n_out = policy.n_outputs().min(4);
     let depth = policy.stack_depth().min(64);
-    let (Some(o), Some(a), Some(s)) = (
-        obs.get(..n_in),
-        actions.get_mut(..n_out),
-        scratch.get_mut(..depth),
-    ) else {
+    let (Some(o), Some(a), Some(s)) = (obs.get(..n_in), actions.get_mut(..n_out), scratch.get_mut(..depth)) else {
         return T::ZERO;
     };
     if policy.act(o, a, s).is_err() {
         return T::ZERO;
     }
-    let fixed = policy
-        .evaluator::<4, 1, 8>()
-        .map(|e| e.act(&[obs_value; 4])[0])
-        .unwrap_or(T::ZERO);
+    let fixed = policy.evaluator::<4, 1, 8>().map(|e| e.act(&[obs_value; 4])[0]).unwrap_or(T::ZERO);
     // The batched interpreter, on up to four lanes.
     let lanes = black_box(4usize).min(4);
     let mut lane_actions = [T::ZERO; 16];
     let mut lane_scratch = [T::ZERO; 256];
-    let (Some(lo), Some(la), Some(ls)) = (
-        obs.get(..n_in * lanes),
-        lane_actions.get_mut(..n_out * lanes),
-        lane_scratch.get_mut(..depth * lanes),
-    ) else {
+    let (Some(lo), Some(la), Some(ls)) =
+        (obs.get(..n_in * lanes), lane_actions.get_mut(..n_out * lanes), lane_scratch.get_mut(..depth * lanes))
+    else {
         return T::ZERO;
     };
     if policy.act_lanes(lanes, lo, la, ls).is_err() {

@@ -9,8 +9,8 @@ use wrapped2d::b2;
 
 use super::super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip};
 use super::{
-    ContactFlags, FPS, RevoluteJoint, SCALE, VIEWPORT_H, VIEWPORT_W, World, dynamic_body,
-    f32_value, fixture_def, np_sign, seeded_rng, vec2,
+    ContactFlags, FPS, RevoluteJoint, SCALE, VIEWPORT_H, VIEWPORT_W, World, dynamic_body, f32_value, fixture_def,
+    np_sign, seeded_rng, vec2,
 };
 
 const MOTORS_TORQUE: f64 = 80.0;
@@ -21,13 +21,7 @@ const LIDAR_RAYS: usize = 10;
 /// The hull's initial push is `U(-5, 5)` along x.
 const INITIAL_RANDOM: f64 = 5.0;
 /// The hull polygon in pixels; Box2D gets it divided by [`SCALE`].
-const HULL_POLY: [(f64, f64); 5] = [
-    (-30.0, 9.0),
-    (6.0, 9.0),
-    (34.0, 1.0),
-    (34.0, -8.0),
-    (-30.0, -8.0),
-];
+const HULL_POLY: [(f64, f64); 5] = [(-30.0, 9.0), (6.0, 9.0), (34.0, 1.0), (34.0, -8.0), (-30.0, -8.0)];
 const LEG_DOWN: f64 = -8.0 / SCALE;
 const LEG_W: f64 = 8.0 / SCALE;
 const LEG_H: f64 = 34.0 / SCALE;
@@ -163,10 +157,7 @@ impl Start {
         for _ in 0..CLOUD_DRAWS {
             rng.uniform(0.0, 1.0);
         }
-        Start {
-            terrain_y,
-            force: rng.uniform(-INITIAL_RANDOM, INITIAL_RANDOM),
-        }
+        Start { terrain_y, force: rng.uniform(-INITIAL_RANDOM, INITIAL_RANDOM) }
     }
 }
 
@@ -199,9 +190,7 @@ impl Episode {
             &mut fixture_def(5.0, 0.1, 0x0020, 0x001),
             ContactFlags::fatal(),
         );
-        world
-            .body_mut(hull)
-            .apply_force_to_center(&vec2(start.force, 0.0), true);
+        world.body_mut(hull).apply_force_to_center(&vec2(start.force, 0.0), true);
 
         let sides = [-1.0, 1.0].map(|i: f64| {
             // The legs' fixtures leave friction at the default 0.2.
@@ -274,12 +263,10 @@ impl Episode {
         state[3] = 0.3 * f64::from(vel.y) * (VIEWPORT_H / SCALE) / FPS;
         for (side, &lower_leg) in self.lower_legs.iter().enumerate() {
             let (hip, knee) = (self.joints[2 * side], self.joints[2 * side + 1]);
-            let [hip_angle, hip_speed] = self
-                .world
-                .with_revolute(hip, |j| [j.joint_angle(), j.joint_speed()].map(f64::from));
-            let [knee_angle, knee_speed] = self
-                .world
-                .with_revolute(knee, |j| [j.joint_angle(), j.joint_speed()].map(f64::from));
+            let [hip_angle, hip_speed] =
+                self.world.with_revolute(hip, |j| [j.joint_angle(), j.joint_speed()].map(f64::from));
+            let [knee_angle, knee_speed] =
+                self.world.with_revolute(knee, |j| [j.joint_angle(), j.joint_speed()].map(f64::from));
             let contact = self.world.flags(lower_leg).ground_contact;
             let slots = &mut state[4 + 5 * side..9 + 5 * side];
             slots.copy_from_slice(&[
@@ -291,10 +278,7 @@ impl Episode {
             ]);
         }
         for (fraction, &(sin, cos)) in state[14..].iter_mut().zip(&self.lidar.directions) {
-            let end = vec2(
-                f64::from(pos.x) + sin * LIDAR_RANGE,
-                f64::from(pos.y) - cos * LIDAR_RANGE,
-            );
+            let end = vec2(f64::from(pos.x) + sin * LIDAR_RANGE, f64::from(pos.y) - cos * LIDAR_RANGE);
             *fraction = self.lidar.fraction(&self.world, &pos, &end);
         }
 
@@ -314,11 +298,7 @@ impl Episode {
         if f64::from(pos.x) > (TERRAIN_LENGTH as f64 - TERRAIN_GRASS as f64) * TERRAIN_STEP {
             terminated = true;
         }
-        Outcome {
-            state,
-            reward,
-            terminated,
-        }
+        Outcome { state, reward, terminated }
     }
 }
 
@@ -346,11 +326,7 @@ impl Lidar {
                           _normal: &b2::Vec2,
                           hit: f32|
          -> f32 {
-            let category = world
-                .body(body)
-                .fixture(fixture)
-                .filter_data()
-                .category_bits;
+            let category = world.body(body).fixture(fixture).filter_data().category_bits;
             if category & 1 == 0 {
                 // v2 answers 1 ("continue unclipped"), v3 -1 ("ignore"); as v2 never clips
                 // before it stops, both leave the ray as it is.
@@ -377,9 +353,7 @@ impl Env for BipedalWalker {
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
         let reference = self.spec.reference;
-        let start = self
-            .starts
-            .get_or(seed, |seed| Start::draw(reference, seed));
+        let start = self.starts.get_or(seed, |seed| Start::draw(reference, seed));
         self.episode = Episode::build(&start, self.lidar);
         self.time.reset();
         // The reference's reset returns the observation of `step([0, 0, 0, 0])`.
@@ -403,8 +377,6 @@ impl Env for BipedalWalker {
     /// `130 * (terrain length + 1) / 30 - shaping`. A fall replaces the last reward by -100.
     fn return_bound(&self) -> Option<f64> {
         let max_shaping = 130.0 * (TERRAIN_LENGTH as f64 * TERRAIN_STEP + 1.0) / SCALE;
-        self.episode
-            .prev_shaping
-            .map(|shaping| max_shaping - shaping)
+        self.episode.prev_shaping.map(|shaping| max_shaping - shaping)
     }
 }

@@ -13,8 +13,8 @@ use wrapped2d::b2;
 use super::super::numpy::EnvRng;
 use super::super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip};
 use super::{
-    ContactFlags, FPS, RevoluteJoint, SCALE, VIEWPORT_H, VIEWPORT_W, World, dynamic_body,
-    f32_value, fixture_def, seeded_rng, vec2,
+    ContactFlags, FPS, RevoluteJoint, SCALE, VIEWPORT_H, VIEWPORT_W, World, dynamic_body, f32_value, fixture_def,
+    seeded_rng, vec2,
 };
 
 const MAIN_ENGINE_POWER: f64 = 13.0;
@@ -22,14 +22,8 @@ const SIDE_ENGINE_POWER: f64 = 0.6;
 /// The initial push is `U(-1000, 1000)` on each axis.
 const INITIAL_RANDOM: f64 = 1000.0;
 /// The lander's polygon in pixels; Box2D gets it divided by [`SCALE`].
-const LANDER_POLY: [(f64, f64); 6] = [
-    (-14.0, 17.0),
-    (-17.0, 0.0),
-    (-17.0, -10.0),
-    (17.0, -10.0),
-    (17.0, 0.0),
-    (14.0, 17.0),
-];
+const LANDER_POLY: [(f64, f64); 6] =
+    [(-14.0, 17.0), (-17.0, 0.0), (-17.0, -10.0), (17.0, -10.0), (17.0, 0.0), (14.0, 17.0)];
 const LEG_AWAY: f64 = 20.0;
 const LEG_DOWN: f64 = 18.0;
 const LEG_W: f64 = 2.0;
@@ -133,20 +127,12 @@ impl Start {
         }
         let smooth_y = std::array::from_fn(|i| {
             // `height[i - 1]` at i = 0 is Python's `height[-1]`, the last height.
-            let before = if i == 0 {
-                height[CHUNKS]
-            } else {
-                height[i - 1]
-            };
+            let before = if i == 0 { height[CHUNKS] } else { height[i - 1] };
             0.33 * (before + height[i] + height[i + 1])
         });
         let force_x = rng.uniform(-INITIAL_RANDOM, INITIAL_RANDOM);
         let force_y = rng.uniform(-INITIAL_RANDOM, INITIAL_RANDOM);
-        Start {
-            smooth_y,
-            force: (force_x, force_y),
-            rng,
-        }
+        Start { smooth_y, force: (force_x, force_y), rng }
     }
 }
 
@@ -169,11 +155,7 @@ impl Episode {
                 &vec2(chunk_x(i), start.smooth_y[i]),
                 &vec2(chunk_x(i + 1), start.smooth_y[i + 1]),
             );
-            world.body_mut(moon).create_fixture_with(
-                &edge,
-                &mut fixture_def(0.0, 0.1, 0x0001, 0xFFFF),
-                (),
-            );
+            world.body_mut(moon).create_fixture_with(&edge, &mut fixture_def(0.0, 0.1, 0x0001, 0xFFFF), ());
         }
 
         let initial_x = VIEWPORT_W / SCALE / 2.0;
@@ -185,9 +167,7 @@ impl Episode {
             &mut fixture_def(5.0, 0.1, 0x0010, 0x001),
             ContactFlags::fatal(),
         );
-        world
-            .body_mut(lander)
-            .apply_force_to_center(&vec2(start.force.0, start.force.1), true);
+        world.body_mut(lander).apply_force_to_center(&vec2(start.force.0, start.force.1), true);
 
         let legs = [-1.0, 1.0].map(|i: f64| {
             let leg = world.create_body(
@@ -196,11 +176,7 @@ impl Episode {
                 &mut fixture_def(1.0, 0.2, 0x0020, 0x001),
                 ContactFlags::tracks_ground(),
             );
-            let limits = if i < 0.0 {
-                (0.9 - 0.5, 0.9)
-            } else {
-                (-0.9, -0.9 + 0.5)
-            };
+            let limits = if i < 0.0 { (0.9 - 0.5, 0.9) } else { (-0.9, -0.9 + 0.5) };
             world.create_revolute_joint(RevoluteJoint {
                 body_a: lander,
                 body_b: leg,
@@ -213,13 +189,7 @@ impl Episode {
             leg
         });
 
-        Episode {
-            world,
-            lander,
-            legs,
-            rng: start.rng,
-            prev_shaping: None,
-        }
+        Episode { world, lander, legs, rng: start.rng, prev_shaping: None }
     }
 
     /// The reference's `step` for an action already clipped (and rounded, in v2).
@@ -228,18 +198,13 @@ impl Episode {
         let tip = (angle.sin(), angle.cos());
         let side = (-tip.1, tip.0);
         // Both dispersion draws happen every step, whether an engine fires or not.
-        let dispersion = [
-            self.rng.uniform(-1.0, 1.0) / SCALE,
-            self.rng.uniform(-1.0, 1.0) / SCALE,
-        ];
+        let dispersion = [self.rng.uniform(-1.0, 1.0) / SCALE, self.rng.uniform(-1.0, 1.0) / SCALE];
 
         let mut main_power = 0.0;
         if action[0] > 0.0 {
             main_power = (clip(action[0], 0.0, 1.0) + 1.0) * 0.5;
-            let ox = tip.0 * (MAIN_ENGINE_Y_LOCATION / SCALE + 2.0 * dispersion[0])
-                + side.0 * dispersion[1];
-            let oy = -tip.1 * (MAIN_ENGINE_Y_LOCATION / SCALE + 2.0 * dispersion[0])
-                - side.1 * dispersion[1];
+            let ox = tip.0 * (MAIN_ENGINE_Y_LOCATION / SCALE + 2.0 * dispersion[0]) + side.0 * dispersion[1];
+            let oy = -tip.1 * (MAIN_ENGINE_Y_LOCATION / SCALE + 2.0 * dispersion[0]) - side.1 * dispersion[1];
             self.fire((ox, oy), None, MAIN_ENGINE_POWER, main_power);
         }
 
@@ -259,9 +224,7 @@ impl Episode {
 
         let lander = self.world.body(self.lander);
         let (pos, vel) = (lander.position(), lander.linear_velocity());
-        let leg_contact = self
-            .legs
-            .map(|leg| f64::from(u8::from(self.world.flags(leg).ground_contact)));
+        let leg_contact = self.legs.map(|leg| f64::from(u8::from(self.world.flags(leg).ground_contact)));
         let state = [
             (f64::from(pos.x) - VIEWPORT_W / SCALE / 2.0) / (VIEWPORT_W / SCALE / 2.0),
             (f64::from(pos.y) - (HELIPAD_Y + LEG_DOWN / SCALE)) / (VIEWPORT_H / SCALE / 2.0),
@@ -295,24 +258,14 @@ impl Episode {
             terminated = true;
             reward = 100.0;
         }
-        Outcome {
-            state,
-            reward,
-            terminated,
-        }
+        Outcome { state, reward, terminated }
     }
 
     /// Fires an engine: the impulse `-(ox, oy) * engine_power * throttle`, applied at the
     /// lander's position plus `(ox, oy)`, plus `mount` for a side engine. The sums and products
     /// keep the reference's order (`(pos + ox) + mount`, `(-ox * power) * throttle`), because
     /// another order rounds differently.
-    fn fire(
-        &mut self,
-        (ox, oy): (f64, f64),
-        mount: Option<(f64, f64)>,
-        engine_power: f64,
-        throttle: f64,
-    ) {
+    fn fire(&mut self, (ox, oy): (f64, f64), mount: Option<(f64, f64)>, engine_power: f64, throttle: f64) {
         let mut lander = self.world.body_mut(self.lander);
         let pos = *lander.position();
         let (mut x, mut y) = (f64::from(pos.x) + ox, f64::from(pos.y) + oy);
@@ -338,9 +291,7 @@ impl Env for LunarLanderContinuous {
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
         let reference = self.spec.reference;
-        let start = self
-            .starts
-            .get_or(seed, |seed| Start::draw(reference, seed));
+        let start = self.starts.get_or(seed, |seed| Start::draw(reference, seed));
         self.episode = Episode::build(start);
         self.time.reset();
         // The reference's reset returns the observation of `step([0, 0])`.

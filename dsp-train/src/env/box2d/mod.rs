@@ -57,10 +57,7 @@ fn seeded_rng(reference: Reference, seed: u64) -> EnvRng {
 
 /// A Python `(x, y)` tuple as pybox2d hands it to Box2D: each component rounded to `f32`.
 fn vec2(x: f64, y: f64) -> b2::Vec2 {
-    b2::Vec2 {
-        x: x as f32,
-        y: y as f32,
-    }
+    b2::Vec2 { x: x as f32, y: y as f32 }
 }
 
 /// What the reference's `ContactDetector` records about one body.
@@ -80,17 +77,11 @@ struct ContactFlags {
 
 impl ContactFlags {
     fn fatal() -> ContactFlags {
-        ContactFlags {
-            fatal: true,
-            ..ContactFlags::default()
-        }
+        ContactFlags { fatal: true, ..ContactFlags::default() }
     }
 
     fn tracks_ground() -> ContactFlags {
-        ContactFlags {
-            tracks_ground: true,
-            ..ContactFlags::default()
-        }
+        ContactFlags { tracks_ground: true, ..ContactFlags::default() }
     }
 }
 
@@ -108,20 +99,14 @@ struct ContactDetector;
 
 impl b2::ContactListener<EnvData> for ContactDetector {
     fn begin_contact(&mut self, mut contact: ContactAccess<EnvData>) {
-        for flags in [
-            contact.body_a.user_data_mut(),
-            contact.body_b.user_data_mut(),
-        ] {
+        for flags in [contact.body_a.user_data_mut(), contact.body_b.user_data_mut()] {
             flags.touched |= flags.fatal;
             flags.ground_contact |= flags.tracks_ground;
         }
     }
 
     fn end_contact(&mut self, mut contact: ContactAccess<EnvData>) {
-        for flags in [
-            contact.body_a.user_data_mut(),
-            contact.body_b.user_data_mut(),
-        ] {
+        for flags in [contact.body_a.user_data_mut(), contact.body_b.user_data_mut()] {
             if flags.tracks_ground {
                 flags.ground_contact = false;
             }
@@ -178,9 +163,7 @@ impl World {
         flags: ContactFlags,
     ) -> b2::BodyHandle {
         let handle = self.inner.create_body_with(body, flags);
-        self.inner
-            .body_mut(handle)
-            .create_fixture_with(shape, fixture, ());
+        self.inner.body_mut(handle).create_fixture_with(shape, fixture, ());
         handle
     }
 
@@ -188,8 +171,8 @@ impl World {
     /// angle, as pybox2d's `revoluteJointDef(bodyA=..., bodyB=...)` sets it; the difference is
     /// taken in `f64` of the two `f32` angles, then rounded, as in Python.
     fn create_revolute_joint(&mut self, joint: RevoluteJoint) -> b2::JointHandle {
-        let reference_angle = f64::from(self.inner.body(joint.body_b).angle())
-            - f64::from(self.inner.body(joint.body_a).angle());
+        let reference_angle =
+            f64::from(self.inner.body(joint.body_b).angle()) - f64::from(self.inner.body(joint.body_a).angle());
         self.inner.create_joint(&b2::RevoluteJointDef {
             local_anchor_a: joint.local_anchor_a,
             local_anchor_b: joint.local_anchor_b,
@@ -206,8 +189,7 @@ impl World {
 
     /// `world.Step(1.0/FPS, 6*30, 2*30)`.
     fn step(&mut self) {
-        self.inner
-            .step((1.0 / FPS) as f32, VELOCITY_ITERATIONS, POSITION_ITERATIONS);
+        self.inner.step((1.0 / FPS) as f32, VELOCITY_ITERATIONS, POSITION_ITERATIONS);
     }
 
     fn body(&self, handle: b2::BodyHandle) -> Ref<'_, b2::MetaBody<EnvData>> {
@@ -228,11 +210,7 @@ impl World {
     }
 
     /// Runs `f` on a joint made by [`World::create_revolute_joint`].
-    fn with_revolute<R>(
-        &self,
-        handle: b2::JointHandle,
-        f: impl FnOnce(&mut b2::RevoluteJoint) -> R,
-    ) -> R {
+    fn with_revolute<R>(&self, handle: b2::JointHandle, f: impl FnOnce(&mut b2::RevoluteJoint) -> R) -> R {
         match &mut **self.inner.joint_mut(handle) {
             b2::UnknownJoint::Revolute(joint) => f(joint),
             _ => unreachable!("the environments create only revolute joints"),
@@ -255,12 +233,7 @@ struct RevoluteJoint {
 /// A dynamic body definition at `(x, y)` and `angle`, as `CreateDynamicBody(position=...,
 /// angle=...)` makes it.
 fn dynamic_body(x: f64, y: f64, angle: f64) -> b2::BodyDef {
-    b2::BodyDef {
-        body_type: b2::BodyType::Dynamic,
-        position: vec2(x, y),
-        angle: angle as f32,
-        ..b2::BodyDef::new()
-    }
+    b2::BodyDef { body_type: b2::BodyType::Dynamic, position: vec2(x, y), angle: angle as f32, ..b2::BodyDef::new() }
 }
 
 /// A fixture definition with these values and pybox2d's defaults (restitution 0, no group,
@@ -269,11 +242,7 @@ fn fixture_def(density: f64, friction: f64, category_bits: u16, mask_bits: u16) 
     b2::FixtureDef {
         density: density as f32,
         friction: friction as f32,
-        filter: b2::Filter {
-            category_bits,
-            mask_bits,
-            group_index: 0,
-        },
+        filter: b2::Filter { category_bits, mask_bits, group_index: 0 },
         ..b2::FixtureDef::new()
     }
 }
