@@ -8,3 +8,4 @@ pub mod evaluate;
 pub mod plot;
 pub mod rollout;
 pub mod search;
+pub mod stability;

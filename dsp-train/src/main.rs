@@ -42,6 +42,30 @@ enum Command {
     Envs,
     /// Expressions per second and environment steps per second on a fixed short workload.
     Bench(BenchArgs),
+    /// Local stability of the closed loop at the equilibrium: eigenvalues with and without the
+    /// policy, and a phase portrait.
+    Stability(StabilityArgs),
+}
+
+#[derive(Args)]
+struct StabilityArgs {
+    /// A policy.json (or give --env and --expr).
+    #[arg(required_unless_present = "expr", conflicts_with = "expr")]
+    policy: Option<PathBuf>,
+    #[arg(long)]
+    env: Option<String>,
+    /// The policy as an infix expression.
+    #[arg(long, requires = "env", allow_hyphen_values = true)]
+    expr: Vec<String>,
+    /// Print the analysis as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Also simulate a grid of initial conditions and write the phase portrait here (PNG).
+    #[arg(long)]
+    portrait: Option<PathBuf>,
+    /// Cells per side of the portrait's grid.
+    #[arg(long, default_value_t = 41)]
+    grid: usize,
 }
 
 #[derive(Args)]
@@ -159,6 +183,7 @@ fn main() -> ExitCode {
             Ok(())
         }
         Command::Bench(a) => bench(a),
+        Command::Stability(a) => stability(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -501,6 +526,101 @@ fn envs() {
             None => println!("{:<40} (needs `--features {}`)", r.qualified_id(), r.feature.unwrap_or("?")),
         }
     }
+}
+
+fn stability(args: StabilityArgs) -> Result<(), String> {
+    use dsp_train::stability::{Eigenvalue, Linearization, analyze, phase_portrait};
+    let (policy, env_id) = load_policy(args.policy.as_deref(), args.env.as_deref(), &args.expr)?;
+    let a = analyze(&policy, &env_id).map_err(|e| e.to_string())?;
+    let portrait = match &args.portrait {
+        Some(path) => {
+            if args.grid < 2 || args.grid > 400 {
+                return Err("--grid: must be 2 to 400".into());
+            }
+            let p = phase_portrait(&policy, &env_id, args.grid).map_err(|e| e.to_string())?;
+            let marker = (a.equilibrium[if a.equilibrium.len() == 4 { 2 } else { 0 }], 0.0);
+            let png = dsp_train::plot::grid_map(
+                p.axes[0],
+                p.axes[1],
+                &p.cells,
+                marker,
+                p.criterion.split(' ').next().unwrap_or(""),
+            );
+            output::write_bytes(path, &png)?;
+            Some((p, path.clone()))
+        }
+        None => None,
+    };
+    let eig = |l: &Linearization| -> Vec<serde_json::Value> {
+        l.eigenvalues.iter().map(|e: &Eigenvalue| serde_json::json!([e.re, e.im])).collect()
+    };
+    if args.json {
+        let mut json = serde_json::json!({
+            "env": env_id,
+            "policy": policy.formulas(),
+            "state": dsp_train::stability::Model::state_names(&a.model),
+            "equilibrium": a.equilibrium,
+            "equilibrium_description": a.equilibrium_description,
+            "raw_action": a.raw_action, "action": a.action, "saturated": a.saturated,
+            "residual": a.residual,
+            "uncontrolled": {"jacobian": a.uncontrolled.jacobian, "eigenvalues": eig(&a.uncontrolled), "verdict": a.uncontrolled.verdict.name()},
+            "controlled": {"jacobian": a.controlled.jacobian, "eigenvalues": eig(&a.controlled), "verdict": a.controlled.verdict.name()},
+        });
+        if let Some((p, path)) = &portrait {
+            json["portrait"] = serde_json::json!({"file": path.display().to_string(), "criterion": p.criterion, "fraction": p.fraction()});
+        }
+        println!("{json}");
+        return Ok(());
+    }
+    let names = dsp_train::stability::Model::state_names(&a.model);
+    println!("{env_id}: a = {}", policy.formulas()[0]);
+    let state: Vec<String> = names.iter().zip(&a.equilibrium).map(|(n, v)| format!("{n} = {v:.6}")).collect();
+    println!("equilibrium: {} ({})", a.equilibrium_description, state.join(", "));
+    println!(
+        "action there: {:.6}{}",
+        a.action,
+        if a.saturated {
+            format!(
+                " (raw {:.6}: saturated, the clip holds it constant so the policy gives no feedback to first order)",
+                a.raw_action
+            )
+        } else {
+            String::new()
+        }
+    );
+    if !a.at_equilibrium() {
+        println!(
+            "note: under the policy this is not an equilibrium (dx/dt = {:?}); the linearization describes the flow there",
+            a.residual
+        );
+    }
+    let show = |label: &str, l: &Linearization| {
+        let values: Vec<String> = l
+            .eigenvalues
+            .iter()
+            .map(|e| {
+                if e.im == 0.0 {
+                    format!("{:.6}", e.re)
+                } else {
+                    format!("{:.6} {} {:.6}i", e.re, if e.im < 0.0 { '-' } else { '+' }, e.im.abs())
+                }
+            })
+            .collect();
+        println!("{label:<13} eigenvalues {}  => {}", values.join(", "), l.verdict.name());
+    };
+    show("uncontrolled", &a.uncontrolled);
+    show("with policy", &a.controlled);
+    if let Some((p, path)) = portrait {
+        println!(
+            "phase portrait: {:.1}% of a {}x{} grid of initial conditions {}; wrote {}",
+            100.0 * p.fraction(),
+            args.grid,
+            args.grid,
+            p.criterion,
+            path.display()
+        );
+    }
+    Ok(())
 }
 
 fn bench(args: BenchArgs) -> Result<(), String> {

@@ -25,7 +25,7 @@ const WIDTH: usize = 960;
 const HEIGHT: usize = 540;
 const LEFT: usize = 90;
 const RIGHT: usize = 190;
-const TOP: usize = 20;
+const TOP: usize = 30;
 const BOTTOM: usize = 60;
 
 const PALETTE: [[u8; 3]; 6] =
@@ -192,7 +192,7 @@ pub fn line_chart(x_label: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
         false,
     );
     canvas.text(LEFT as i64 + (pw as i64 - text_width(x_label)) / 2, HEIGHT as i64 - 26, x_label, axis);
-    canvas.text(8, TOP as i64, y_label, axis);
+    canvas.text(8, 2, y_label, axis);
     // Lines and legend.
     for (k, s) in series.iter().enumerate() {
         let base = PALETTE[s.restart % PALETTE.len()];
@@ -227,6 +227,11 @@ fn glyph(c: char) -> [u8; 7] {
         '.' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x0c, 0x0c],
         '-' => [0x00, 0x00, 0x00, 0x1f, 0x00, 0x00, 0x00],
         '+' => [0x00, 0x04, 0x04, 0x1f, 0x04, 0x04, 0x00],
+        '_' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x1f],
+        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
+        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
+        '|' => [0x04, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
+        '<' => [0x02, 0x04, 0x08, 0x10, 0x08, 0x04, 0x02],
         'M' => [0x11, 0x1b, 0x15, 0x15, 0x11, 0x11, 0x11],
         'a' => [0x00, 0x00, 0x0e, 0x01, 0x0f, 0x11, 0x0f],
         'b' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x1e],
@@ -256,4 +261,72 @@ fn glyph(c: char) -> [u8; 7] {
         'z' => [0x00, 0x00, 0x1f, 0x02, 0x04, 0x08, 0x1f],
         _ => [0x00; 7],
     }
+}
+
+/// A map of a grid of initial conditions: green where `cells[row][column]` holds, red where it
+/// does not (row 0 at the bottom), with the axes' ranges, a marker at `marker` and a legend.
+pub fn grid_map(
+    x: (&str, f64, f64),
+    y: (&str, f64, f64),
+    cells: &[Vec<bool>],
+    marker: (f64, f64),
+    legend: &str,
+) -> Vec<u8> {
+    let mut canvas = Canvas::new();
+    let (pw, ph) = ((WIDTH - LEFT - RIGHT) as f64, (HEIGHT - TOP - BOTTOM) as f64);
+    let px = |v: f64| LEFT as i64 + ((v - x.1) / (x.2 - x.1) * pw).round() as i64;
+    let py = |v: f64| TOP as i64 + ((y.2 - v) / (y.2 - y.1) * ph).round() as i64;
+    let rows = cells.len();
+    for (row, line) in cells.iter().enumerate() {
+        let cols = line.len();
+        for (col, &ok) in line.iter().enumerate() {
+            let color = if ok { [120, 200, 120] } else { [235, 140, 130] };
+            let (x0, x1) =
+                (x.1 + (x.2 - x.1) * col as f64 / cols as f64, x.1 + (x.2 - x.1) * (col + 1) as f64 / cols as f64);
+            let (y0, y1) =
+                (y.1 + (y.2 - y.1) * row as f64 / rows as f64, y.1 + (y.2 - y.1) * (row + 1) as f64 / rows as f64);
+            for cy in py(y1)..py(y0) {
+                for cx in px(x0)..px(x1) {
+                    canvas.set(cx, cy, color);
+                }
+            }
+        }
+    }
+    let axis = [60, 60, 60];
+    canvas.line((LEFT as i64, TOP as i64), (LEFT as i64, (HEIGHT - BOTTOM) as i64), axis, false);
+    canvas.line(
+        (LEFT as i64, (HEIGHT - BOTTOM) as i64),
+        ((WIDTH - RIGHT) as i64, (HEIGHT - BOTTOM) as i64),
+        axis,
+        false,
+    );
+    // The ranges' ends are exact values (+-pi, +-1.5): print them, not rounded ticks.
+    let short = |v: f64| {
+        let text = format!("{v:.3}");
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    };
+    for value in [x.1, x.2, (x.1 + x.2) / 2.0] {
+        let label = short(value);
+        canvas.text(px(value) - text_width(&label) / 2, (HEIGHT - BOTTOM) as i64 + 8, &label, axis);
+    }
+    for value in [y.1, y.2, (y.1 + y.2) / 2.0] {
+        let label = short(value);
+        canvas.text(LEFT as i64 - 8 - text_width(&label), py(value) - 7, &label, axis);
+    }
+    canvas.text(LEFT as i64 + (pw as i64 - text_width(x.0)) / 2, HEIGHT as i64 - 26, x.0, axis);
+    canvas.text(8, 2, y.0, axis);
+    let (mx, my) = (px(marker.0), py(marker.1));
+    for d in -6..=6 {
+        canvas.line((mx - 6, my + d), (mx + 6, my + d), [0, 0, 0], false);
+    }
+    let lx = (WIDTH - RIGHT) as i64 + 14;
+    for (k, (color, text)) in [([120, 200, 120], "stabilized"), ([235, 140, 130], "not")].iter().enumerate() {
+        let ly = TOP as i64 + 10 + k as i64 * 22;
+        for d in 0..12 {
+            canvas.line((lx, ly + d), (lx + 20, ly + d), *color, false);
+        }
+        canvas.text(lx + 28, ly, text, axis);
+    }
+    canvas.text(lx, TOP as i64 + 60, legend, axis);
+    canvas.png()
 }

@@ -7,6 +7,7 @@
 
 pub mod c_harness;
 pub mod generate;
+pub mod oracles;
 
 /// A generated policy function behind a slice interface.
 pub type ActFn<T> = fn(&[T]) -> Vec<T>;

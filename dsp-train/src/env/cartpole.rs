@@ -3,6 +3,7 @@
 //! explicit Euler at dt = 0.02, 1000 steps, gym 0.15.4 seeding.
 
 use super::numpy::EnvRng;
+use super::real::Real;
 use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip};
 
 pub const GRAVITY: f64 = 9.8;
@@ -49,15 +50,25 @@ impl CartPoleContinuous {
         self.state
     }
 
+    /// Puts the cart-pole in `state` (after a `reset`, which starts the time limit), as the
+    /// reference allows by assigning `env.unwrapped.state`.
+    pub fn set_state(&mut self, state: [f64; 4]) {
+        self.state = state;
+    }
+
     /// The state derivative used by the Euler step, in the reference's order of operations:
     /// returns `(x'', theta'')` for force `force` at state `[x, x', theta, theta']`.
-    pub fn accelerations(state: [f64; 4], force: f64) -> (f64, f64) {
+    ///
+    /// Generic so that the stability analysis differentiates exactly these equations.
+    pub fn accelerations<R: Real>(state: [R; 4], force: R) -> (R, R) {
         let [_, _, theta, theta_dot] = state;
-        let total_mass = MASS_POLE + MASS_CART;
-        let polemass_length = MASS_POLE * LENGTH;
+        let c = R::lift;
+        let total_mass = c(MASS_POLE + MASS_CART);
+        let polemass_length = c(MASS_POLE * LENGTH);
         let (sin, cos) = (theta.sin(), theta.cos());
         let temp = (force + polemass_length * theta_dot * theta_dot * sin) / total_mass;
-        let theta_acc = (GRAVITY * sin - cos * temp) / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / total_mass));
+        let theta_acc =
+            (c(GRAVITY) * sin - cos * temp) / (c(LENGTH) * (c(4.0 / 3.0) - c(MASS_POLE) * cos * cos / total_mass));
         let x_acc = temp - polemass_length * theta_acc * cos / total_mass;
         (x_acc, theta_acc)
     }

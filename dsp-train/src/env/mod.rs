@@ -9,15 +9,20 @@
 
 #[cfg(feature = "box2d")]
 mod box2d;
-mod cartpole;
-mod mountain_car;
+#[cfg(feature = "bullet")]
+mod bullet;
+pub mod cartpole;
+pub mod mountain_car;
 pub mod numpy;
-mod pendulum;
+pub mod pendulum;
+pub mod real;
 
 use std::fmt;
 
 #[cfg(feature = "box2d")]
 pub use box2d::{BipedalWalker, LunarLanderContinuous};
+#[cfg(feature = "bullet")]
+pub use bullet::{Hopper, InvertedDoublePendulum, InvertedPendulumSwingup, TimeFeature};
 pub use cartpole::CartPoleContinuous;
 pub use mountain_car::MountainCarContinuous;
 pub use pendulum::Pendulum;
@@ -258,6 +263,29 @@ pub fn registry() -> Vec<Registration> {
             Reference::Gymnasium1,
             feature_gated!("box2d", || Box::new(BipedalWalker::new(Reference::Gymnasium1))),
         ),
+    ]);
+    // The Bullet environments observe as DSO wraps them, with the time feature `1 - t/1000`
+    // last; the `-notime` ids are pybullet_envs' own observation.
+    let bullet = |id, make| Registration { id, reference: Reference::Gym0154, feature: Some("bullet"), make };
+    list.extend([
+        bullet(
+            "InvertedPendulumSwingupBulletEnv-v0",
+            feature_gated!("bullet", || Box::new(InvertedPendulumSwingup::new(TimeFeature::On))),
+        ),
+        bullet(
+            "InvertedPendulumSwingupBulletEnv-v0-notime",
+            feature_gated!("bullet", || Box::new(InvertedPendulumSwingup::new(TimeFeature::Off))),
+        ),
+        bullet(
+            "InvertedDoublePendulumBulletEnv-v0",
+            feature_gated!("bullet", || Box::new(InvertedDoublePendulum::new(TimeFeature::On))),
+        ),
+        bullet(
+            "InvertedDoublePendulumBulletEnv-v0-notime",
+            feature_gated!("bullet", || Box::new(InvertedDoublePendulum::new(TimeFeature::Off))),
+        ),
+        bullet("HopperBulletEnv-v0", feature_gated!("bullet", || Box::new(Hopper::new(TimeFeature::On)))),
+        bullet("HopperBulletEnv-v0-notime", feature_gated!("bullet", || Box::new(Hopper::new(TimeFeature::Off)))),
     ]);
     list
 }

@@ -11,6 +11,7 @@
 //!   episode the two differ by about 3e-7.
 
 use super::numpy::EnvRng;
+use super::real::Real;
 use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, py_square};
 
 pub const MIN_POSITION: f64 = -1.2;
@@ -18,6 +19,12 @@ pub const MAX_POSITION: f64 = 0.6;
 pub const MAX_SPEED: f64 = 0.07;
 pub const GOAL_POSITION: f64 = 0.45;
 pub const POWER: f64 = 0.0015;
+
+/// The change of velocity in one step at `3 * position` under force `force`. Generic so that
+/// the stability analysis differentiates exactly this equation.
+pub fn velocity_change<R: Real>(three_position: R, force: R) -> R {
+    force * R::lift(POWER) - R::lift(0.0025) * three_position.cos()
+}
 
 pub struct MountainCarContinuous {
     spec: EnvSpec,
@@ -56,6 +63,13 @@ impl MountainCarContinuous {
     pub fn state(&self) -> [f64; 2] {
         self.state
     }
+
+    /// Puts the car at `[position, velocity]` (after a `reset`, which starts the time limit), as
+    /// a float64 state the way `reset` leaves it.
+    pub fn set_state(&mut self, state: [f64; 2]) {
+        self.state = state;
+        self.fresh = true;
+    }
 }
 
 impl Env for MountainCarContinuous {
@@ -92,7 +106,7 @@ impl Env for MountainCarContinuous {
             (Reference::Gymnasium1, false) => f64::from(3.0f32 * position as f32),
             _ => 3.0 * position,
         };
-        let mut velocity = velocity + (force * POWER - 0.0025 * three_p.cos());
+        let mut velocity = velocity + velocity_change(three_p, force);
         if velocity > MAX_SPEED {
             velocity = MAX_SPEED;
         }

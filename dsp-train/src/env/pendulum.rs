@@ -5,6 +5,7 @@
 use std::f64::consts::PI;
 
 use super::numpy::EnvRng;
+use super::real::Real;
 use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip, py_square};
 
 pub const MAX_SPEED: f64 = 8.0;
@@ -37,6 +38,17 @@ pub fn angle_normalize(x: f64) -> f64 {
     r - PI
 }
 
+/// The pendulum's angular acceleration at angle `theta` under torque `u`, as each version
+/// writes it (the same up to rounding). Generic so that the stability analysis differentiates
+/// exactly these equations.
+pub fn angular_acceleration<R: Real>(reference: Reference, theta: R, u: R) -> R {
+    let c = R::lift;
+    match reference {
+        Reference::Gym0154 => c(-3.0 * G / (2.0 * L)) * (theta + c(PI)).sin() + c(3.0 / (M * L * L)) * u,
+        Reference::Gymnasium1 => c(3.0 * G / (2.0 * L)) * theta.sin() + c(3.0 / (M * L * L)) * u,
+    }
+}
+
 impl Pendulum {
     pub fn new(reference: Reference) -> Pendulum {
         let (id, precision) = match reference {
@@ -62,6 +74,11 @@ impl Pendulum {
 
     pub fn state(&self) -> [f64; 2] {
         self.state
+    }
+
+    /// Puts the pendulum at `[theta, theta_dot]` (after a `reset`, which starts the time limit).
+    pub fn set_state(&mut self, state: [f64; 2]) {
+        self.state = state;
     }
 
     fn observe(&self, obs: &mut [f64]) {
@@ -103,13 +120,13 @@ impl Env for Pendulum {
         let cost = py_square(norm) + 0.1 * py_square(thdot) + 0.001 * py_square(u);
         self.state = match self.spec.reference {
             Reference::Gym0154 => {
-                let new_thdot = thdot + (-3.0 * G / (2.0 * L) * (th + PI).sin() + 3.0 / (M * L * L) * u) * DT;
+                let new_thdot = thdot + angular_acceleration(self.spec.reference, th, u) * DT;
                 let new_th = th + new_thdot * DT;
                 [new_th, clip(new_thdot, -MAX_SPEED, MAX_SPEED)]
             }
             Reference::Gymnasium1 => {
                 let new_thdot =
-                    clip(thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT, -MAX_SPEED, MAX_SPEED);
+                    clip(thdot + angular_acceleration(self.spec.reference, th, u) * DT, -MAX_SPEED, MAX_SPEED);
                 [th + new_thdot * DT, new_thdot]
             }
         };

@@ -68,26 +68,36 @@ impl SumForm {
     }
 
     /// `c1*t1 + c2*t2 + ... + c0` with the constants of the terms replaced by the parameters.
+    ///
+    /// Left-deep, summing left to right. After the first product, a negative coefficient is
+    /// written `- |c|*t` (and a negative offset `- |c0|`), which computes the same bits as
+    /// `+ c*t` (negation is exact) and reads better.
     fn build(&self, params: &[f64], n_inputs: usize) -> Option<Expr> {
-        let k = self.addends.len();
-        let mut inner = params[k + 1..].iter();
         if params.iter().any(|p| !p.is_finite()) {
             return None;
         }
-        // k adds, then the k products and the offset: in prefix, `add add a b c` is
-        // `(a + b) + c`, so this sums left to right: ((c1*t1 + c2*t2) + ...) + c0.
-        let mut terms: Vec<Term> = vec![Term::Op(Op::Add); k];
-        for (i, (_, addend)) in self.addends.iter().enumerate() {
-            terms.push(Term::Op(Op::Mul));
-            terms.push(Term::Const(params[i]));
-            for t in addend {
-                terms.push(match t {
-                    Term::Const(_) => Term::Const(*inner.next()?),
+        let k = self.addends.len();
+        let mut inner = params[k + 1..].iter().copied();
+        let mut addends: Vec<Vec<Term>> = Vec::with_capacity(k);
+        for (_, addend) in &self.addends {
+            let mut t = Vec::with_capacity(addend.len());
+            for term in addend {
+                t.push(match term {
+                    Term::Const(_) => Term::Const(inner.next()?),
                     other => *other,
                 });
             }
+            addends.push(t);
         }
-        terms.push(Term::Const(params[k]));
+        // In prefix, `((a + b) - c) + d` is `add sub add a b c d`: the joining ops last to first.
+        let mut terms: Vec<Term> =
+            (1..=k).rev().map(|i| Term::Op(if params[i].is_sign_negative() { Op::Sub } else { Op::Add })).collect();
+        for (i, addend) in addends.into_iter().enumerate() {
+            terms.push(Term::Op(Op::Mul));
+            terms.push(Term::Const(if i == 0 { params[0] } else { params[i].abs() }));
+            terms.extend(addend);
+        }
+        terms.push(Term::Const(params[k].abs()));
         Expr::new(terms, n_inputs).ok()
     }
 }
@@ -183,9 +193,9 @@ mod tests {
         // `10*s3` brings its own coefficient.
         assert_eq!(form.initial(), [10.0, 1.0, -1.0, 0.0]);
         let rebuilt = form.build(&form.initial(), 4).unwrap();
-        assert_eq!(dsp_codegen::infix::print(&rebuilt), "10*s3 + 1*s4 + -1*sin(s1) + 0");
-        let moved = form.build(&[9.0, 0.5, -1.0, 0.25], 4).unwrap();
-        assert_eq!(dsp_codegen::infix::print(&moved), "9*s3 + 0.5*s4 + -1*sin(s1) + 0.25");
+        assert_eq!(dsp_codegen::infix::print(&rebuilt), "10*s3 + 1*s4 - 1*sin(s1) + 0");
+        let moved = form.build(&[9.0, 0.5, -1.0, -0.25], 4).unwrap();
+        assert_eq!(dsp_codegen::infix::print(&moved), "9*s3 + 0.5*s4 - 1*sin(s1) - 0.25");
         // Constants inside a term are parameters too.
         let inner = SumForm::of(&expr("sin(2*s1) - s2"));
         assert_eq!(inner.initial(), [1.0, -1.0, 0.0, 2.0]);
@@ -195,6 +205,6 @@ mod tests {
     fn a_single_term_is_scaled_and_offset() {
         let form = SumForm::of(&expr("s1/s2"));
         assert_eq!(form.initial(), [1.0, 0.0]);
-        assert_eq!(dsp_codegen::infix::print(&form.build(&[3.0, -1.0], 4).unwrap()), "3*(s1/s2) + -1");
+        assert_eq!(dsp_codegen::infix::print(&form.build(&[3.0, -1.0], 4).unwrap()), "3*(s1/s2) - 1");
     }
 }

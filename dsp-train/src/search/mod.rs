@@ -73,13 +73,30 @@ impl Search {
         (0..self.config.restarts).map(|r| RunState::new(&self.config, &self.library, r)).collect()
     }
 
-    /// Runs (or continues) every restart, in parallel.
+    /// Runs (or continues) every restart. The restarts advance in lockstep, one iteration each
+    /// per round and the rounds' iterations in parallel, so that all restarts share the cores
+    /// to the end instead of the last one running alone.
     pub fn run(&self, states: &mut [RunState], observer: &dyn Observer) {
         let scale = self.config.scale_rewards.then_some(self.spec.reward_scale);
-        states.par_iter_mut().for_each(|state| {
-            let mut cache = RewardCache::new();
-            run::run(&self.config, &self.library, &self.prior, &self.reward, scale, state, &mut cache, observer);
-        });
+        let c = &self.config;
+        let mut caches: Vec<RewardCache> = states.iter().map(|_| RewardCache::new()).collect();
+        while !observer.should_stop() {
+            let active: Vec<(&mut RunState, &mut RewardCache)> =
+                states.iter_mut().zip(caches.iter_mut()).filter(|(s, _)| s.iteration < c.iterations()).collect();
+            if active.is_empty() {
+                break;
+            }
+            active.into_par_iter().for_each(|(state, cache)| {
+                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, cache);
+                observer.iteration(state, &self.library);
+                if state.iteration % c.checkpoint_every == 0 {
+                    observer.checkpoint(state);
+                }
+            });
+        }
+        for state in states.iter() {
+            observer.checkpoint(state);
+        }
     }
 
     /// The best expression over all restarts (by training reward, then length, then restart).

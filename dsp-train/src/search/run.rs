@@ -285,7 +285,7 @@ fn score_batch<S: Scorer>(
     (outcomes, todo.len())
 }
 
-/// Runs iterations until the budget is spent or the observer asks to stop.
+/// Runs iterations until the budget is spent or the observer asks to stop: one run alone.
 #[allow(clippy::too_many_arguments)]
 pub fn run<S: Scorer>(
     config: &SearchConfig,
@@ -297,87 +297,97 @@ pub fn run<S: Scorer>(
     cache: &mut RewardCache,
     observer: &dyn Observer,
 ) {
-    let start = Instant::now();
-    let offset = state.log.last().map_or(0.0, |l| l.seconds);
-    let iterations = config.iterations();
-    let m = config.batch_size;
-    // The quantile is the k-th largest reward of the batch (numpy's "higher" interpolation).
-    let k = m - ((1.0 - config.epsilon) * (m - 1) as f64).ceil() as usize;
-    while state.iteration < iterations {
-        if observer.should_stop() {
-            break;
-        }
-        let batch = state.generator.sample(library, prior, m, config.entropy_gamma, &mut state.rng);
-        let tokens: Vec<&[u8]> = batch.iter().map(|s| s.tokens.as_slice()).collect();
-        let hall_bar = if state.hall.entries.len() == config.hall_of_fame {
-            state.hall.entries.last().map_or(f64::NEG_INFINITY, |e| e.reward)
-        } else {
-            f64::NEG_INFINITY
-        };
-        let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, cache);
-        let exact: Vec<Option<f64>> =
-            outcomes.iter().map(|o| if let Outcome::Exact(r) = o { Some(*r) } else { None }).collect();
-        for (s, r) in batch.iter().zip(&exact) {
-            if let Some(r) = r {
-                state.hall.offer(config.hall_of_fame, &s.tokens, *r);
-            }
-        }
-
-        // The policy gradient on scaled rewards. Screened samples are below the quantile by
-        // construction, so the selection sees every reward it needs.
-        let scale = |r: f64| match reward_scale {
-            Some((lo, hi)) => (r - lo) / (hi - lo),
-            None => r,
-        };
-        let scaled: Vec<f64> = exact.iter().map(|r| r.map_or(f64::NEG_INFINITY, scale)).collect();
-        let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
-        let n_kept = kept.len() as f64;
-        let mut grad = vec![0.0; state.generator.params().len()];
-        for &(i, advantage) in &kept {
-            state.generator.accumulate_gradient(
-                library,
-                prior,
-                &batch[i].tokens,
-                advantage / n_kept,
-                config.entropy_weight / n_kept,
-                config.entropy_gamma,
-                &mut grad,
-            );
-        }
-        let (params, adam) = (state.generator.params_mut(), &mut state.adam);
-        adam.step(params, &grad);
-
-        state.iteration += 1;
-        let unique = {
-            let mut t = tokens.clone();
-            t.sort();
-            t.dedup();
-            t.len()
-        };
-        let quantile = match reward_scale {
-            Some((lo, hi)) => lo + threshold * (hi - lo),
-            None => threshold,
-        };
-        let known: Vec<f64> = exact.iter().flatten().copied().collect();
-        state.log.push(IterationLog {
-            iteration: state.iteration,
-            expressions: state.iteration * m,
-            best: state.hall.best().map_or(f64::NEG_INFINITY, |b| b.reward),
-            quantile,
-            mean: known.iter().sum::<f64>() / known.len().max(1) as f64,
-            screened: exact.iter().filter(|r| r.is_none()).count(),
-            entropy: batch.iter().map(|s| s.entropy).sum::<f64>() / batch.len() as f64,
-            mean_length: batch.iter().map(|s| s.tokens.len()).sum::<usize>() as f64 / batch.len() as f64,
-            unique,
-            evaluated,
-            seconds: offset + start.elapsed().as_secs_f64(),
-        });
+    while state.iteration < config.iterations() && !observer.should_stop() {
+        iterate(config, library, prior, reward, reward_scale, state, cache);
         observer.iteration(state, library);
         if state.iteration % config.checkpoint_every == 0 {
             observer.checkpoint(state);
         }
     }
     observer.checkpoint(state);
+}
+
+/// One iteration: sample a batch, score it, take one gradient step, log it.
+#[allow(clippy::too_many_arguments)]
+pub fn iterate<S: Scorer>(
+    config: &SearchConfig,
+    library: &Library,
+    prior: &Prior,
+    reward: &S,
+    reward_scale: Option<(f64, f64)>,
+    state: &mut RunState,
+    cache: &mut RewardCache,
+) {
+    let start = Instant::now();
+    let spent = state.log.last().map_or(0.0, |l| l.seconds);
+    let m = config.batch_size;
+    // The quantile is the k-th largest reward of the batch (numpy's "higher" interpolation).
+    let k = m - ((1.0 - config.epsilon) * (m - 1) as f64).ceil() as usize;
+    let batch = state.generator.sample(library, prior, m, config.entropy_gamma, &mut state.rng);
+    let tokens: Vec<&[u8]> = batch.iter().map(|s| s.tokens.as_slice()).collect();
+    let hall_bar = if state.hall.entries.len() == config.hall_of_fame {
+        state.hall.entries.last().map_or(f64::NEG_INFINITY, |e| e.reward)
+    } else {
+        f64::NEG_INFINITY
+    };
+    let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, cache);
+    let exact: Vec<Option<f64>> =
+        outcomes.iter().map(|o| if let Outcome::Exact(r) = o { Some(*r) } else { None }).collect();
+    for (s, r) in batch.iter().zip(&exact) {
+        if let Some(r) = r {
+            state.hall.offer(config.hall_of_fame, &s.tokens, *r);
+        }
+    }
+
+    // The policy gradient on scaled rewards. Screened samples are below the quantile by
+    // construction, so the selection sees every reward it needs.
+    let scale = |r: f64| match reward_scale {
+        Some((lo, hi)) => (r - lo) / (hi - lo),
+        None => r,
+    };
+    let scaled: Vec<f64> = exact.iter().map(|r| r.map_or(f64::NEG_INFINITY, scale)).collect();
+    let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
+    let n_kept = kept.len() as f64;
+    let mut grad = vec![0.0; state.generator.params().len()];
+    for &(i, advantage) in &kept {
+        state.generator.accumulate_gradient(
+            library,
+            prior,
+            &batch[i].tokens,
+            advantage / n_kept,
+            config.entropy_weight / n_kept,
+            config.entropy_gamma,
+            &mut grad,
+        );
+    }
+    let (params, adam) = (state.generator.params_mut(), &mut state.adam);
+    adam.step(params, &grad);
+
+    state.iteration += 1;
+    let unique = {
+        let mut t = tokens.clone();
+        t.sort();
+        t.dedup();
+        t.len()
+    };
+    let quantile = match reward_scale {
+        Some((lo, hi)) => lo + threshold * (hi - lo),
+        None => threshold,
+    };
+    let known: Vec<f64> = exact.iter().flatten().copied().collect();
+    state.log.push(IterationLog {
+        iteration: state.iteration,
+        expressions: state.iteration * m,
+        best: state.hall.best().map_or(f64::NEG_INFINITY, |b| b.reward),
+        quantile,
+        mean: known.iter().sum::<f64>() / known.len().max(1) as f64,
+        screened: exact.iter().filter(|r| r.is_none()).count(),
+        entropy: batch.iter().map(|s| s.entropy).sum::<f64>() / batch.len() as f64,
+        mean_length: batch.iter().map(|s| s.tokens.len()).sum::<usize>() as f64 / batch.len() as f64,
+        unique,
+        evaluated,
+        seconds: spent + start.elapsed().as_secs_f64(),
+    });
 }
 
 #[cfg(test)]

@@ -1,0 +1,41 @@
+# The C firmware: the policy emitted as C by dsp-codegen, compiled for a Cortex-M4F with the
+# strict warning set, linked with newlib (semihosting), run on QEMU mps2-an386.
+#
+#   make            # build/firmware.elf (generates build/policy.c first)
+#   make run        # run it under qemu-system-arm
+#   make size       # flash and RAM of the image and of the policy alone
+
+POLICY   ?= ../policies/CartPoleContinuous-v0.json
+CODEGEN  ?= cargo run --quiet --release --manifest-path ../../Cargo.toml -p dsp-codegen --
+CC       := arm-none-eabi-gcc
+ARCH     := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+WARNINGS := -std=c99 -Wall -Wextra -pedantic -Werror -Wdouble-promotion -Wfloat-conversion -Wconversion \
+            -Wstrict-prototypes -Wmissing-prototypes
+CFLAGS   := $(ARCH) $(WARNINGS) -ffp-contract=off -Os -ffunction-sections -fdata-sections -Ibuild
+LDFLAGS  := $(ARCH) --specs=rdimon.specs -T link.ld -Wl,--gc-sections -nostartfiles -lm
+
+build/firmware.elf: build/policy.o build/main.o build/startup.o link.ld
+	$(CC) $(filter %.o,$^) $(LDFLAGS) -o $@
+
+build/policy.c build/policy.h: $(POLICY) | build
+	$(CODEGEN) --emit c -o build/policy $(POLICY)
+
+build/%.o: build/%.c build/policy.h
+	$(CC) $(CFLAGS) -c $< -o $@
+
+build/%.o: %.c build/policy.h
+	$(CC) $(CFLAGS) -c $< -o $@
+
+build:
+	mkdir -p build
+
+run: build/firmware.elf
+	qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic -semihosting-config enable=on,target=native -kernel $<
+
+size: build/firmware.elf
+	arm-none-eabi-size build/policy.o build/firmware.elf
+
+clean:
+	rm -rf build
+
+.PHONY: run size clean
