@@ -28,6 +28,10 @@ pub const BUILT_IN: &[EnvInterface] = &[
     EnvInterface { id: "InvertedPendulumSwingupBulletEnv-v0", observation_size: 6, action_bounds: &[UNIT] },
     EnvInterface { id: "InvertedDoublePendulumBulletEnv-v0", observation_size: 10, action_bounds: &[UNIT] },
     EnvInterface { id: "HopperBulletEnv-v0", observation_size: 16, action_bounds: &[UNIT, UNIT, UNIT] },
+    // pybullet_envs' own observations, without the time feature DSO appends.
+    EnvInterface { id: "InvertedPendulumSwingupBulletEnv-v0-notime", observation_size: 5, action_bounds: &[UNIT] },
+    EnvInterface { id: "InvertedDoublePendulumBulletEnv-v0-notime", observation_size: 9, action_bounds: &[UNIT] },
+    EnvInterface { id: "HopperBulletEnv-v0-notime", observation_size: 15, action_bounds: &[UNIT, UNIT, UNIT] },
 ];
 
 /// The interface of a built-in environment. Accepts a reference-stack qualifier

@@ -1,5 +1,6 @@
 //! Environment steps per second on one core, for every environment this build has.
-//! Run with `cargo bench -p dsp-train --bench envs` (add `--features box2d` for the Box2D ones).
+//! Run with `cargo bench -p dsp-train --bench envs` (add `--features box2d` for the Box2D ones,
+//! `--features bullet` for the Bullet ones).
 //!
 //! Random actions from a fixed stream, resets included, cycling over ten seeds as a training run
 //! does (its ten training episodes); the reference Python figures in the environment notes were
@@ -20,6 +21,10 @@ fn python_reference(id: &str) -> &'static str {
         "LunarLanderContinuous-v3" => "30.1 k",
         "BipedalWalker-v2" => "7.6 k",
         "BipedalWalker-v3" => "7.7 k",
+        // pybullet_envs unwrapped, so without DSO's time feature (which costs one division).
+        "InvertedPendulumSwingupBulletEnv-v0" | "InvertedPendulumSwingupBulletEnv-v0-notime" => "40.7 k",
+        "InvertedDoublePendulumBulletEnv-v0" | "InvertedDoublePendulumBulletEnv-v0-notime" => "30.1 k",
+        "HopperBulletEnv-v0" | "HopperBulletEnv-v0-notime" => "4.25 k",
         _ => "-",
     }
 }

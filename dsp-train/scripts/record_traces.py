@@ -18,7 +18,8 @@ gym-0.15.4 (the paper's stack; old 4-tuple API, numpy 1.x)::
     /work/venvs/oldgym/bin/pip install --no-build-isolation gym==0.15.4 box2d==2.3.10 pybullet==3.2.7
     /work/venvs/oldgym/bin/pip install "numpy<2"
 
-  (pybullet is part of the documented stack but is not used by this script.)
+  pybullet 3.2.7 provides the Bullet envs (its ``pybullet_envs`` package);
+  they are recorded only in this stack.
 
 gymnasium-1 (current stack; numpy 2.x)::
 
@@ -61,7 +62,8 @@ What is recorded
   Box2D world across resets, and with one reused env some later episodes come
   out differently (LunarLander anchor, seeds 0..99: 8 of 100 returns differ,
   mean 268.38 reused vs 268.41 fresh).  A native env that builds a new world
-  at every reset should match these traces.
+  at every reset should match these traces.  (HopperBulletEnv is recorded on
+  an env reset once before; see "The Bullet envs" below.)
 * Seeding: gym-0.15.4 ``env.seed(k); env.reset()``; gymnasium-1
   ``env.reset(seed=k)``.
 * Actions are float64 numpy arrays of the action-space shape, passed to
@@ -77,7 +79,9 @@ What is recorded
     (high - low), then clipped to [low, high].  The dot products are summed
     sequentially, left to right (j = 0, 1, ...), then the bias is added; tanh is
     the C library's (``math.tanh``).  A port that does the same reproduces the
-    actions bit for bit; the actions are recorded anyway.
+    actions bit for bit; the actions are recorded anyway.  An anchor trained
+    with DSO's time feature (``"time_feature": true``) reads the observation
+    followed by ``1 - t/max_episode_steps``, t the steps since the reset.
   - ``random``: ``numpy.random.RandomState(12345 + seed).uniform(low, high)``
     each step over the action box (never the env's RNG).
   - ``zero``: all-zero actions.
@@ -86,24 +90,53 @@ What is recorded
 * Floats are written with ``repr(float(x))`` (round-trips exactly); JSON is
   compact, keys in a fixed order.
 
+The Bullet envs (gym-0.15.4 stack: pybullet_envs from pybullet 3.2.7)
+---------------------------------------------------------------------
+``InvertedPendulumSwingupBulletEnv-v0``, ``InvertedDoublePendulumBulletEnv-v0``
+and ``HopperBulletEnv-v0`` are recorded as ``gym.make`` returns them, i.e.
+WITHOUT DSO's TimeFeatureWrapper: observations are the raw pybullet_envs ones
+(5, 9 and 15 values).  The Hopper anchor was trained with the time feature, so
+its driver appends ``1 - t/1000`` (t = steps since reset) to the observation
+it reads, as the wrapper would; the pendulum anchors read the raw observation.
+
+A pybullet_envs env behaves differently in its first episode and in every
+later one in one respect: HopperBulletEnv adds the floor to the robot's parts
+only after the first reset has computed its observation, so the first
+episode's initial potential (and so its first reward) averages 10 parts where
+every later episode averages 11.  Everything else is identical, and later
+episodes do not depend on which episodes came before (checked below).  DSO
+keeps one env for all its episodes, so the Hopper trajectories here are
+recorded on a *warm* env: a fresh env that has already been reset once with
+``WARMUP_SEED`` (``"env_history": "warm"``).  One fresh-env Hopper episode is
+kept as well (``"env_history": "fresh"``) to document the difference.  For the
+pendulums fresh and warm episodes are identical (checked below), and they are
+recorded fresh like the other envs.  Self-checks (printed; failure exits
+non-zero): the first anchor episode of each Bullet env is re-run after a
+different warm-up (another seed and 50 random steps) and must come out
+identical, and for the pendulums it must also equal the fresh-env episode.
+
 File format ``dsp-trace/1``::
 
     {"format": "dsp-trace/1", "env": <EnvId>, "stack": <stack>,
      "make": {"id": <id given to gym.make>, "kwargs": {...}},
-     "versions": {"python", "numpy", "gym" | "gymnasium", "box2d"},
+     "versions": {"python", "numpy", "gym" | "gymnasium", "box2d",
+                  ["pybullet"]},
      "obs_dtype": "float32" | "float64", "action_dtype": "float64",
      "anchor": <anchor file name>,
      "initial_states": [{"seed", "obs", ["state"]}, ...],
-     "episodes": [{"seed", "driver", "actions", "obs", "rewards",
-                   "terminated", "truncated"}, ...],
+     "episodes": [{"seed", "driver", ["env_history"], "actions", "obs",
+                   "rewards", "terminated", "truncated"}, ...],
      ["returns": [{"driver", "first_seed", "episodes", "returns", "lengths"}]]}
 
 ``initial_states[i].state`` is ``env.unwrapped.state`` as float64 right after
-the reset (classic-control envs only; Box2D envs have no such state).
+the reset (classic-control envs only; Box2D and Bullet envs have no such
+state).  ``env_history`` (Bullet envs only) is ``"fresh"`` or ``"warm"``, see
+above; initial states of a warm env are taken on a warm env too.
 ``episodes[i].obs[0]`` is the reset observation and ``obs[t + 1]`` the one
 returned by step t, so ``len(obs) == len(actions) + 1``.  An episode whose last
 ``terminated`` and ``truncated`` are both false was cut short on purpose
-(BipedalWalker: the first 200 steps only).  ``returns`` blocks hold full
+(BipedalWalker: the first 200 steps only; the swing-up's zero-action episode:
+200 steps).  ``returns`` blocks hold full
 episodes for seeds first_seed .. first_seed + episodes - 1; a return is the
 float64 sum of the step rewards in step order.
 """
@@ -128,11 +161,20 @@ DEFAULT_ANCHORS = "/work/shared/anchors"
 CLASSIC_PLAN = [("anchor", range(5), None), ("random", range(3), None), ("zero", [0], None)]
 LANDER_PLAN = CLASSIC_PLAN
 WALKER_PLAN = [("anchor", range(3), 200), ("random", [0], 200)]
+# Bullet envs: full 1000-step episodes (the swing-up never terminates, so its
+# zero-action episode is cut at 200 steps to keep the file small).
+SWINGUP_PLAN = [("anchor", range(3), None), ("random", [0], None), ("zero", [0], 200)]
+DOUBLE_PENDULUM_PLAN = [("anchor", range(3), None), ("random", [0], None), ("zero", [0], None)]
+HOPPER_PLAN = [("anchor", range(3), None), ("random", [0], None), ("zero", [0], None)]
+# The seed of the throwaway reset that makes a Bullet env warm (see the docstring).
+WARMUP_SEED = 999
 
 # Per-stack environment table.  "key" is the file name / EnvId recorded,
 # "make" the id and kwargs given to gym.make, "anchor" the anchor policy file,
 # "state" whether env.unwrapped.state exists, "returns" the drivers for which a
-# 100-episode returns block is recorded.
+# 100-episode returns block is recorded, "bullet" marks the pybullet_envs ones,
+# "warm" records on a warm env (see the docstring), "fresh_anchor_episodes"
+# adds that many fresh-env anchor episodes (seeds 0, 1, ...) to a warm env's.
 ENVS = {
     "gym-0.15.4": [
         dict(key="Pendulum-v0", make=("Pendulum-v0", {}), anchor="Pendulum-v0.json",
@@ -149,6 +191,17 @@ ENVS = {
         dict(key="BipedalWalker-v2", make=("BipedalWalker-v2", {}),
              anchor="BipedalWalker-v2.json", state=False, plan=WALKER_PLAN,
              returns=["anchor", "random"]),
+        dict(key="InvertedPendulumSwingupBulletEnv-v0",
+             make=("InvertedPendulumSwingupBulletEnv-v0", {}),
+             anchor="InvertedPendulumSwingupBulletEnv-v0.json", state=False,
+             plan=SWINGUP_PLAN, returns=[], bullet=True),
+        dict(key="InvertedDoublePendulumBulletEnv-v0",
+             make=("InvertedDoublePendulumBulletEnv-v0", {}),
+             anchor="InvertedDoublePendulumBulletEnv-v0.json", state=False,
+             plan=DOUBLE_PENDULUM_PLAN, returns=[], bullet=True),
+        dict(key="HopperBulletEnv-v0", make=("HopperBulletEnv-v0", {}),
+             anchor="HopperBulletEnv-v0.json", state=False, plan=HOPPER_PLAN,
+             returns=[], bullet=True, warm=True, fresh_anchor_episodes=1),
     ],
     "gymnasium-1": [
         dict(key="Pendulum-v1", make=("Pendulum-v1", {}), anchor="Pendulum-v0.json",
@@ -230,7 +283,13 @@ class OldGymStack:
     def make(self, env_id, kwargs):
         if env_id == "CustomCartPoleContinuous-v0":
             self._register_cartpole()
+        if env_id.endswith("BulletEnv-v0"):
+            import pybullet_envs  # noqa: F401  (registers the Bullet envs with gym)
         return self.gym.make(env_id, **kwargs)
+
+    def bullet_versions(self):
+        import importlib.metadata
+        return dict(self.versions, pybullet=importlib.metadata.version("pybullet"))
 
     @staticmethod
     def reset(env, seed):
@@ -284,8 +343,11 @@ class AnchorPolicy:
             spec = json.load(f)
         if spec.get("format") != "dsp-anchor-mlp/1":
             raise ValueError("%s: not a dsp-anchor-mlp/1 file" % path)
-        if spec["time_feature"] or spec["obs_normalization"] is not None:
-            raise ValueError("%s: time feature / normalisation not supported here" % path)
+        if spec["obs_normalization"] is not None:
+            raise ValueError("%s: observation normalisation not supported here" % path)
+        # DSO's TimeFeatureWrapper: the network reads obs ++ [1 - t/max_steps].
+        self.time_feature = spec["time_feature"]
+        self.max_steps = spec["max_episode_steps"]
         if spec["output"]["squash"] != "tanh":
             raise ValueError("%s: unsupported squash" % path)
         self.obs_dim = spec["obs_dim"]
@@ -299,8 +361,11 @@ class AnchorPolicy:
         self.low = [float(x) for x in spec["output"]["low"]]
         self.high = [float(x) for x in spec["output"]["high"]]
 
-    def __call__(self, obs):
+    def __call__(self, obs, t):
+        """The action for observation obs, t steps after the reset."""
         h = np.asarray(obs, dtype=np.float64)
+        if self.time_feature:
+            h = np.concatenate([h, [1.0 - t / self.max_steps]])
         assert h.shape == (self.obs_dim,)
         for w, b, activation in self.layers:
             # Sequential left-to-right sum of the products, then + bias.
@@ -315,7 +380,7 @@ class AnchorPolicy:
 
 
 def make_driver(name, seed, env, anchor):
-    """Return a function obs -> float64 action array for one episode."""
+    """Return a function (obs, t) -> float64 action array for one episode."""
     space = env.action_space
     low = np.asarray(space.low, dtype=np.float64)
     high = np.asarray(space.high, dtype=np.float64)
@@ -325,9 +390,9 @@ def make_driver(name, seed, env, anchor):
         return anchor
     if name == "random":
         rng = np.random.RandomState(RANDOM_DRIVER_SEED_OFFSET + seed)
-        return lambda obs: rng.uniform(low, high).astype(np.float64)
+        return lambda obs, t: rng.uniform(low, high).astype(np.float64)
     if name == "zero":
-        return lambda obs: np.zeros(space.shape, dtype=np.float64)
+        return lambda obs, t: np.zeros(space.shape, dtype=np.float64)
     raise ValueError(name)
 
 
@@ -348,17 +413,26 @@ class Recorder:
         self.cfg = env_cfg
         self.anchor = AnchorPolicy(os.path.join(anchors_dir, env_cfg["anchor"]))
         self.obs_dtypes = set()
+        self.history_failures = 0
 
-    def new_env(self):
+    def new_env(self, history="fresh"):
+        """A new env; "warm": already reset once, with WARMUP_SEED (see the docstring)."""
         env_id, kwargs = self.cfg["make"]
-        return self.stack.make(env_id, kwargs)
+        env = self.stack.make(env_id, kwargs)
+        if history == "warm":
+            self.stack.reset(env, WARMUP_SEED)
+        return env
+
+    def history(self):
+        """The env history this env's episodes are recorded with."""
+        return "warm" if self.cfg.get("warm") else "fresh"
 
     def _obs(self, obs):
         self.obs_dtypes.add(np.asarray(obs).dtype.name)
         return floats(obs)
 
     def initial_state(self, seed):
-        env = self.new_env()
+        env = self.new_env(self.history())
         obs = self.stack.reset(env, seed)
         entry = {"seed": seed, "obs": self._obs(obs)}
         if self.cfg["state"]:
@@ -366,15 +440,23 @@ class Recorder:
         env.close()
         return entry
 
-    def run(self, seed, driver_name, max_steps=None, keep=True):
-        """Run one episode; returns the trace dict (keep=True) or (return, length)."""
-        env = self.new_env()
+    def run(self, seed, driver_name, max_steps=None, keep=True, history="fresh"):
+        """Run one episode on a new env; returns the trace dict (keep=True) or (return, length)."""
+        env = self.new_env(history)
+        result = self.episode(env, seed, driver_name, max_steps, keep)
+        env.close()
+        if keep and self.cfg.get("bullet"):
+            result = dict(result, env_history=history)
+        return result
+
+    def episode(self, env, seed, driver_name, max_steps=None, keep=True):
+        """Run one episode on env: env.seed(seed), reset, step until the end."""
         policy = make_driver(driver_name, seed, env, self.anchor)
         obs = self.stack.reset(env, seed)
         actions, observations, rewards, terms, truncs = [], [self._obs(obs)], [], [], []
         total, steps = 0.0, 0
         while True:
-            action = policy(obs)
+            action = policy(obs, steps)
             assert action.dtype == np.float64 and action.shape == env.action_space.shape
             obs, reward, terminated, truncated = self.stack.step(env, action)
             steps += 1
@@ -387,19 +469,51 @@ class Recorder:
                 truncs.append(truncated)
             if terminated or truncated or (max_steps is not None and steps >= max_steps):
                 break
-        env.close()
         if not keep:
             return total, steps
         return {"seed": seed, "driver": driver_name, "actions": actions, "obs": observations,
                 "rewards": rewards, "terminated": terms, "truncated": truncs}
 
+    def check_history(self, recorded):
+        """A Bullet episode must not depend on the episodes before it (see the docstring).
+
+        Re-runs the recorded anchor episode after another warm-up (a reset with
+        another seed and 50 random steps); for an env recorded fresh, also on a
+        warm env.
+        """
+        seed = recorded["seed"]
+        env = self.new_env()
+        self.stack.reset(env, seed + 1)
+        rng = np.random.RandomState(RANDOM_DRIVER_SEED_OFFSET + seed)
+        low, high = env.action_space.low, env.action_space.high
+        for _ in range(50):
+            _, _, terminated, truncated = self.stack.step(env, rng.uniform(low, high))
+            if terminated or truncated:
+                self.stack.reset(env, seed + 2)
+        checks = [("after another warm-up", self.episode(env, seed, "anchor"))]
+        env.close()
+        if self.history() == "fresh":
+            warm = self.run(seed, "anchor", history="warm")
+            checks.append(("on a warm env", warm))
+        same = lambda a, b: all(a[k] == b[k] for k in ("actions", "obs", "rewards", "terminated", "truncated"))
+        for name, other in checks:
+            ok = same(recorded, other)
+            self.history_failures += not ok
+            print("  history check %-36s seed %d %s: same episode %s" % (
+                self.cfg["key"], seed, "ok  " if ok else "FAIL", name))
+
     def record(self):
         cfg = self.cfg
+        history = self.history()
         initial = [self.initial_state(k) for k in INITIAL_STATE_SEEDS]
         episodes = []
         for driver, seeds, cap in cfg["plan"]:
             for seed in seeds:
-                episodes.append(self.run(seed, driver, max_steps=cap))
+                episodes.append(self.run(seed, driver, max_steps=cap, history=history))
+        for seed in range(cfg.get("fresh_anchor_episodes", 0)):
+            episodes.append(self.run(seed, "anchor", history="fresh"))
+        if cfg.get("bullet"):
+            self.check_history(episodes[0])
         returns = []
         for driver in cfg["returns"]:
             rets, lens = [], []
@@ -417,7 +531,7 @@ class Recorder:
             "env": cfg["key"],
             "stack": self.stack.name,
             "make": {"id": env_id, "kwargs": kwargs},
-            "versions": self.stack.versions,
+            "versions": self.stack.bullet_versions() if cfg.get("bullet") else self.stack.versions,
             "obs_dtype": self.obs_dtypes.pop(),
             "action_dtype": "float64",
             "anchor": cfg["anchor"],
@@ -457,8 +571,9 @@ def summarize(path, doc):
     for e in eps:
         end = ("terminated" if e["terminated"][-1] else
                "truncated" if e["truncated"][-1] else "cut")
-        print("  %-6s seed %d: %4d steps, return %10.4f, %s, last reward %r" % (
-            e["driver"], e["seed"], len(e["actions"]), sum(e["rewards"]), end, e["rewards"][-1]))
+        print("  %-6s seed %d: %4d steps, return %10.4f, %s, last reward %r%s" % (
+            e["driver"], e["seed"], len(e["actions"]), sum(e["rewards"]), end, e["rewards"][-1],
+            ", %s env" % e["env_history"] if "env_history" in e else ""))
     for block in doc.get("returns", []):
         m, s = mean_std(block["returns"])
         lm, _ = mean_std(block["lengths"])
@@ -495,8 +610,11 @@ def main():
     out_dir = os.path.normpath(os.path.join(args.out, args.stack))
     os.makedirs(out_dir, exist_ok=True)
     docs = {}
+    history_failures = 0
     for cfg in env_cfgs:
-        doc = Recorder(stack, cfg, args.anchors).record()
+        recorder = Recorder(stack, cfg, args.anchors)
+        doc = recorder.record()
+        history_failures += recorder.history_failures
         path = os.path.join(out_dir, cfg["key"] + ".json")
         text = json.dumps(doc, separators=(",", ":"), allow_nan=False)
         with open(path, "w", encoding="ascii", newline="\n") as f:
@@ -509,6 +627,8 @@ def main():
     failures = seed_checks(args.stack, docs)
     if failures:
         sys.exit("%d seeding self-check(s) failed" % failures)
+    if history_failures:
+        sys.exit("%d env-history self-check(s) failed" % history_failures)
 
 
 if __name__ == "__main__":

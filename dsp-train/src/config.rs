@@ -6,6 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::search::anchoring::AnchoringConfig;
 use crate::search::prior::{PriorConfig, SoftLength};
 
 /// Everything that determines a search, given the environment.
@@ -44,6 +45,8 @@ pub struct SearchConfig {
     pub hall_of_fame: usize,
     /// Iterations between checkpoints.
     pub checkpoint_every: usize,
+    /// Multi-action policies: the anchor, the order of the rounds, fixed dimensions.
+    pub anchoring: AnchoringConfig,
 }
 
 /// The tokens the generator samples from (inputs `s1..sn` are always added).
@@ -63,6 +66,10 @@ pub struct ConstantOptimization {
     pub episodes: usize,
     /// Objective evaluations CMA-ES may spend.
     pub evaluations: usize,
+    /// The optimized constants must also do better on these episodes, seeds
+    /// `validation_seed + i`, disjoint from training and evaluation.
+    pub validation_episodes: usize,
+    pub validation_seed: u64,
 }
 
 /// The held-out evaluation of the final policy.
@@ -102,6 +109,7 @@ impl Default for SearchConfig {
             evaluation: EvaluationConfig::default(),
             hall_of_fame: 20,
             checkpoint_every: 25,
+            anchoring: AnchoringConfig::default(),
         }
     }
 }
@@ -117,7 +125,13 @@ impl Default for LibraryConfig {
 
 impl Default for ConstantOptimization {
     fn default() -> Self {
-        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500 }
+        ConstantOptimization {
+            enabled: true,
+            episodes: 50,
+            evaluations: 1500,
+            validation_episodes: 100,
+            validation_seed: 2_000_000,
+        }
     }
 }
 
@@ -152,6 +166,19 @@ impl SearchConfig {
         let mut c = SearchConfig::default();
         if env_id.contains("LunarLander") {
             c.entropy_weight = 0.02;
+        }
+        // Box2D steps cost 100-1000 times a classic-control step, and a multi-action policy
+        // takes a round per dimension: budgets measured to fit this 2-core machine in the
+        // wall time docs/anchoring.md records (LunarLander 2 hours, BipedalWalker 4).
+        if env_id.contains("LunarLander") {
+            c.restarts = 2;
+            c.budget = 60_000;
+        }
+        if env_id.contains("BipedalWalker") {
+            c.restarts = 2;
+            c.budget = 20_000;
+            c.constant_optimization.episodes = 20;
+            c.constant_optimization.evaluations = 400;
         }
         c
     }
@@ -206,6 +233,23 @@ impl SearchConfig {
         let eval = self.evaluation.first_seed..self.evaluation.first_seed + self.evaluation.episodes as u64;
         if train.start < eval.end && eval.start < train.end {
             return Err(bad("train_seed", format!("training seeds {train:?} overlap the evaluation seeds {eval:?}")));
+        }
+        let co = &self.constant_optimization;
+        if co.enabled {
+            let validation = co.validation_seed..co.validation_seed + co.validation_episodes as u64;
+            if validation.start < eval.end && eval.start < validation.end
+                || validation.start < train.end && train.start < validation.end
+            {
+                return Err(bad(
+                    "constant_optimization.validation_seed",
+                    format!(
+                        "validation seeds {validation:?} overlap the training {train:?} or evaluation seeds {eval:?}"
+                    ),
+                ));
+            }
+            if co.validation_episodes == 0 {
+                return Err(bad("constant_optimization.validation_episodes", "must be at least 1"));
+            }
         }
         let p = &self.prior;
         if p.min_length == 0 || p.min_length > p.max_length {

@@ -6,6 +6,7 @@ use dsp_runtime::{Policy, Precision};
 use rayon::prelude::*;
 
 use crate::env::{Env, Registration};
+use crate::hybrid::{Assembly, Hybrid};
 use crate::rollout::{Episode, ReturnStats, RuntimeController, run_episode};
 
 /// Why a policy cannot be evaluated in an environment.
@@ -89,5 +90,52 @@ pub fn evaluate(
     let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
     let returns: Vec<f64> =
         self::episodes(policy, registration, &seeds, float)?.iter().map(|e| e.total_reward).collect();
+    Ok(ReturnStats::of(&returns))
+}
+
+/// Return statistics of a hybrid policy (expressions, anchor, zeros) over `episodes`
+/// consecutive seeds from `first_seed`, in f64: the expression dimensions run in dsp-runtime,
+/// the anchored ones in the anchor's float32 network.
+pub fn evaluate_hybrid(
+    hybrid: &Hybrid,
+    registration: &Registration,
+    first_seed: u64,
+    episodes: usize,
+) -> Result<ReturnStats, EvalError> {
+    let env = registration.make().ok_or_else(|| {
+        EvalError(format!(
+            "{} needs the {:?} feature",
+            registration.qualified_id(),
+            registration.feature.unwrap_or("?")
+        ))
+    })?;
+    let spec = env.spec();
+    if hybrid.observation_size != spec.observation_size || hybrid.sources.len() != spec.action_size() {
+        return Err(EvalError(format!(
+            "the policy reads {} inputs and writes {} actions; {} has {} observations and {} actions",
+            hybrid.observation_size,
+            hybrid.sources.len(),
+            registration.qualified_id(),
+            spec.observation_size,
+            spec.action_size()
+        )));
+    }
+    if let Some(anchor) = &hybrid.anchor {
+        anchor.check_fits(spec).map_err(|e| EvalError(format!("anchor: {e}")))?;
+    }
+    let assembly = Assembly::new(hybrid, &[], None);
+    let bytes = assembly.bytecode(None);
+    let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
+    let returns: Vec<f64> = seeds
+        .par_chunks(16)
+        .flat_map_iter(|chunk| {
+            let mut env: Box<dyn Env> = registration.make().unwrap_or_else(|| panic!("checked above"));
+            let mut actor = assembly.actor(bytes.as_deref());
+            chunk
+                .iter()
+                .map(|&seed| run_episode(env.as_mut(), &mut actor, seed, |_, _, _, _, _| {}).total_reward)
+                .collect::<Vec<_>>()
+        })
+        .collect();
     Ok(ReturnStats::of(&returns))
 }

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod config;
 pub mod env;
 pub mod evaluate;
+pub mod hybrid;
 pub mod plot;
 pub mod rollout;
 pub mod search;

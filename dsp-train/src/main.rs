@@ -2,17 +2,19 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dsp_codegen::{Expr, FloatType, PolicyFile};
+use dsp_train::anchor::MlpAnchor;
 use dsp_train::config::SearchConfig;
 use dsp_train::env::{self, Env};
 use dsp_train::evaluate;
 use dsp_train::rollout::{ReturnStats, RuntimeController, run_episode};
 use dsp_train::search::Search;
+use dsp_train::search::anchoring::{self, Plan, RoundRecord};
 use dsp_train::search::library::Library;
 use dsp_train::search::run::{Observer, RunState};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -97,6 +99,17 @@ struct SearchArgs {
     /// Skip constant optimization of the best expression.
     #[arg(long)]
     no_constant_optimization: bool,
+    /// Multi-action: the anchor for the dimensions not yet symbolic: `builtin` (the shipped
+    /// one for the environment), `none` (zeros), or a dsp-anchor-mlp/1 file.
+    #[arg(long, conflicts_with = "resume")]
+    anchor: Option<String>,
+    /// Multi-action: the dimensions in the order they are searched, e.g. `2,1,3,4`.
+    #[arg(long, conflicts_with = "resume")]
+    order: Option<String>,
+    /// Multi-action: fix a dimension beforehand, `DIM=anchor`, `DIM=zero` or `DIM=EXPR`
+    /// (repeatable), e.g. `--fix "2=s1 - 0.5"`.
+    #[arg(long, conflicts_with = "resume", allow_hyphen_values = true)]
+    fix: Vec<String>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -212,6 +225,37 @@ struct Progress {
     library: Library,
 }
 
+impl Progress {
+    fn new(
+        dir: &Path,
+        interrupted: &'static AtomicBool,
+        states: &[RunState],
+        config: &SearchConfig,
+        library: &Library,
+        label: String,
+    ) -> Progress {
+        let total: usize = states.iter().map(|s| config.iterations() - s.iteration.min(config.iterations())).sum();
+        let bar = ProgressBar::new(total as u64);
+        bar.set_style(
+            ProgressStyle::with_template(&format!(
+                "{label}{{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} it  {{msg}}"
+            ))
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        Progress {
+            bar,
+            out: dir.to_path_buf(),
+            interrupted,
+            states: Mutex::new(states.iter().cloned().map(Some).collect()),
+            expressions: AtomicUsize::new(0),
+            start: Instant::now(),
+            errors: Mutex::new(Vec::new()),
+            writing: Mutex::new(()),
+            library: library.clone(),
+        }
+    }
+}
+
 impl Observer for Progress {
     fn iteration(&self, state: &RunState, library: &Library) {
         self.bar.inc(1);
@@ -250,10 +294,10 @@ impl Observer for Progress {
 fn search(args: SearchArgs) -> Result<(), String> {
     // The configuration: defaults for the environment, then the file, then the flags; or, on
     // resume, exactly what the interrupted search resolved.
-    let (env_id, out, mut config, resumed) = match &args.resume {
+    let (env_id, out, mut config, resuming) = match &args.resume {
         Some(dir) => {
             let (env_id, config) = output::read_config(dir)?;
-            (env_id, dir.clone(), config, Some(output::read_checkpoint(dir)?))
+            (env_id, dir.clone(), config, true)
         }
         None => {
             let env_id = args.env.clone().unwrap_or_default();
@@ -263,7 +307,7 @@ fn search(args: SearchArgs) -> Result<(), String> {
                 let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
                 config = config.merge_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
             }
-            (env_id, args.out.clone().unwrap_or_default(), config, None)
+            (env_id, args.out.clone().unwrap_or_default(), config, false)
         }
     };
     if let Some(seed) = args.seed {
@@ -278,22 +322,44 @@ fn search(args: SearchArgs) -> Result<(), String> {
     if args.no_constant_optimization {
         config.constant_optimization.enabled = false;
     }
-    let search = Search::new(&env_id, config.clone()).map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-    output::write_config(&out, &search.spec.qualified_id(), &config)?;
-
-    let mut states = match resumed {
-        Some(states) if states.len() == config.restarts => states,
-        Some(states) => {
-            return Err(format!(
-                "{}: the checkpoint has {} restarts, the config {}",
-                out.display(),
-                states.len(),
-                config.restarts
-            ));
+    let mut anchor_file = None;
+    match args.anchor.as_deref() {
+        None => {}
+        Some(choice @ ("builtin" | "none")) => config.anchoring.anchor = choice.to_string(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| format!("--anchor {path}: {e}"))?;
+            MlpAnchor::from_json(&text).map_err(|e| format!("--anchor {path}: {e}"))?;
+            config.anchoring.anchor = output::ANCHOR_FILE.to_string();
+            anchor_file = Some(text);
         }
-        None => search.initial_states(),
-    };
+    }
+    if let Some(order) = &args.order {
+        config.anchoring.order = order
+            .split(',')
+            .map(|d| {
+                d.trim().parse::<usize>().map_err(|_| format!("--order {order:?}: {d:?} is not a dimension number"))
+            })
+            .collect::<Result<_, _>>()?;
+    }
+    for fix in &args.fix {
+        let (dim, value) =
+            fix.split_once('=').ok_or_else(|| format!("--fix {fix:?}: expected DIM=EXPR|anchor|zero"))?;
+        let dim: usize = dim.trim().parse().map_err(|_| format!("--fix {fix:?}: {dim:?} is not a dimension number"))?;
+        config.anchoring.fixed.insert(dim, value.trim().to_string());
+    }
+    let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
+    let spec = env::make(&env_id).map_err(|e| e.to_string())?.spec().clone();
+    config.validate().map_err(|e| format!("config: {e}"))?;
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    if let Some(text) = &anchor_file {
+        output::write_text(&out.join(output::ANCHOR_FILE), text)?;
+    }
+    let anchor = load_anchor(&config.anchoring.anchor, &spec, &out)?;
+    let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
+    output::write_config(&out, &spec.qualified_id(), &config)?;
+    let mut rounds = if resuming { output::read_rounds(&out)? } else { Vec::new() };
+    plan.after(&rounds).map_err(|e| format!("{}: {e}", out.join(output::ROUNDS_FILE).display()))?;
+
     let interrupted: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
     ctrlc::set_handler(move || {
         if interrupted.swap(true, Ordering::SeqCst) {
@@ -302,67 +368,140 @@ fn search(args: SearchArgs) -> Result<(), String> {
         eprintln!("\ndsp-train: stopping after this iteration (Ctrl-C again to quit at once)");
     })
     .map_err(|e| format!("Ctrl-C handler: {e}"))?;
-
-    let total: usize = states.iter().map(|s| config.iterations() - s.iteration.min(config.iterations())).sum();
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} it  {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let progress = Progress {
-        bar,
-        out: out.clone(),
-        interrupted,
-        states: Mutex::new(states.iter().cloned().map(Some).collect()),
-        expressions: AtomicUsize::new(0),
-        start: Instant::now(),
-        errors: Mutex::new(Vec::new()),
-        writing: Mutex::new(()),
-        library: search.library.clone(),
-    };
     // Threads are how the search runs, not what it finds: they are not part of the config.
     let pool = thread_pool(args.threads.unwrap_or(0))?;
-    let started = Instant::now();
-    pool.install(|| search.run(&mut states, &progress));
-    progress.bar.finish_and_clear();
-    if let Some(e) = progress.errors.lock().unwrap_or_else(|e| e.into_inner()).first() {
-        return Err(e.clone());
+    let n_rounds = plan.rounds.len();
+    // Every round is recorded, the last one too; a search resumed after its last round only
+    // has the final constant optimization left.
+    let first = rounds.len().min(n_rounds - 1);
+    for k in first..n_rounds {
+        let dim = plan.rounds[k];
+        let dir = output::round_dir(&out, k, dim, n_rounds);
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let frame = plan.after(&rounds[..k.min(rounds.len())]).map_err(|e| e.to_string())?;
+        let search = Search::round(registration, config.clone(), frame, dim).map_err(|e| e.to_string())?;
+        if n_rounds > 1 {
+            println!("round {}/{n_rounds}: dimension {} of {}", k + 1, dim + 1, spec.qualified_id());
+        }
+        let checkpoint = dir.join(output::CHECKPOINT_FILE);
+        let mut states = if resuming && checkpoint.exists() {
+            let states = output::read_checkpoint(&dir)?;
+            if states.len() != config.restarts {
+                return Err(format!(
+                    "{}: the checkpoint has {} restarts, the config {}",
+                    checkpoint.display(),
+                    states.len(),
+                    config.restarts
+                ));
+            }
+            states
+        } else {
+            search.initial_states()
+        };
+        let started = Instant::now();
+        let label = if n_rounds > 1 { format!("round {}/{n_rounds} a{}  ", k + 1, dim + 1) } else { String::new() };
+        let progress = Progress::new(&dir, interrupted, &states, &config, &search.library, label);
+        pool.install(|| search.run(&mut states, &progress));
+        progress.bar.finish_and_clear();
+        if let Some(e) = progress.errors.lock().unwrap_or_else(|e| e.into_inner()).first() {
+            return Err(e.clone());
+        }
+        output::write_checkpoint(&dir, &states)?;
+        output::write_records(&dir, &states, &search.library, true)?;
+        let (restart, best) = search.best(&states).ok_or("stopped before any expression was evaluated")?;
+        let best_expr = dsp_codegen::infix::print(&search.library.expr(&best.tokens));
+        if interrupted.load(Ordering::Relaxed) {
+            // The best so far stays on disk: the checkpoint and hall of fame of this round, the
+            // rounds before it in rounds.json, and the policy itself once it is symbolic.
+            if let Some(mut policy) = search.policy(&best.tokens) {
+                policy.provenance = Some(dsp_codegen::Provenance {
+                    dsp_version: env!("CARGO_PKG_VERSION").into(),
+                    seed: Some(config.seed),
+                    train_reward: Some(best.reward),
+                    config: serde_json::to_value(&config).ok(),
+                    extra: [("interrupted".to_string(), serde_json::Value::Bool(true))].into_iter().collect(),
+                    ..Default::default()
+                });
+                output::write_text(&out.join("policy.json"), &policy.to_json())?;
+                eprintln!("interrupted: best so far written to {}", out.join("policy.json").display());
+            } else {
+                eprintln!(
+                    "interrupted in round {}/{n_rounds}: best so far a{} = {best_expr} (train reward {:.3}), in {}",
+                    k + 1,
+                    dim + 1,
+                    best.reward,
+                    dir.join("hall_of_fame.csv").display()
+                );
+            }
+            eprintln!("continue with --resume {}", out.display());
+            return Ok(());
+        }
+        let last = k + 1 == n_rounds;
+        if k == rounds.len() {
+            // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
+            let result = pool.install(|| search.round_result(&states)).map_err(|e| e.to_string())?;
+            let record = RoundRecord {
+                round: k + 1,
+                dim: dim + 1,
+                expr: best_expr.clone(),
+                prefix: result.expr.prefix_strings(),
+                train_reward: best.reward,
+                restart,
+                policy: result.hybrid.describe(),
+                heldout: dsp_train::search::evaluation_of(&result.heldout, &config),
+                wall_seconds: (started.elapsed().as_secs_f64() * 10.0).round() / 10.0,
+            };
+            println!(
+                "round {}/{n_rounds}: a{} = {best_expr}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
+                k + 1,
+                dim + 1,
+                best.reward,
+                result.heldout.mean,
+                result.heldout.std,
+                record.policy
+            );
+            rounds.push(record);
+            output::write_rounds(&out, &rounds)?;
+        }
+        if last {
+            if !plan.ends_symbolic() {
+                println!(
+                    "a dimension is fixed to the anchor, so the policy is not fully symbolic: the result is the last hybrid in {}",
+                    out.join(output::ROUNDS_FILE).display()
+                );
+                return Ok(());
+            }
+            return finish(&search, &states, &rounds, &out, &pool, &spec);
+        }
     }
-    output::write_checkpoint(&out, &states)?;
-    output::write_records(&out, &states, &search.library, true)?;
+    Ok(())
+}
 
-    if interrupted.load(Ordering::Relaxed) {
-        let (_, best) = search.best(&states).ok_or("interrupted before any expression was evaluated")?;
-        let mut policy = search.policy(&best.tokens);
-        policy.provenance = Some(dsp_codegen::Provenance {
-            dsp_version: env!("CARGO_PKG_VERSION").into(),
-            seed: Some(config.seed),
-            train_reward: Some(best.reward),
-            config: serde_json::to_value(&config).ok(),
-            extra: [("interrupted".to_string(), serde_json::Value::Bool(true))].into_iter().collect(),
-            ..Default::default()
-        });
-        output::write_text(&out.join("policy.json"), &policy.to_json())?;
-        eprintln!(
-            "interrupted: best so far written to {}; continue with --resume {}",
-            out.join("policy.json").display(),
-            out.display()
-        );
-        return Ok(());
-    }
-    let finished = pool.install(|| search.finish(&states)).map_err(|e| e.to_string())?;
+/// Constant optimization of the whole policy, held-out evaluation, policy.json.
+fn finish(
+    search: &Search,
+    states: &[RunState],
+    rounds: &[RoundRecord],
+    out: &Path,
+    pool: &rayon::ThreadPool,
+    spec: &env::EnvSpec,
+) -> Result<(), String> {
+    let finished = pool.install(|| search.finish(states)).map_err(|e| e.to_string())?;
     let mut policy = finished.policy;
     if let Some(p) = policy.provenance.as_mut() {
-        p.extra
-            .insert("wall_seconds".into(), serde_json::json!((started.elapsed().as_secs_f64() * 10.0).round() / 10.0));
+        let wall: f64 = rounds.iter().map(|r| r.wall_seconds).sum();
+        p.extra.insert("wall_seconds".into(), serde_json::json!((wall * 10.0).round() / 10.0));
+        if spec.action_size() > 1 {
+            p.extra.insert("anchoring_rounds".into(), serde_json::to_value(rounds).map_err(|e| e.to_string())?);
+        }
         if let Ok(now) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
             p.extra.insert("created_unix".into(), now.as_secs().into());
         }
     }
     output::write_text(&out.join("policy.json"), &policy.to_json())?;
-    let formula = policy.formulas()[0].clone();
-    println!("a = {formula}");
-    println!("found      {}", dsp_codegen::infix::print(&search.library.expr(&finished.found.tokens)));
+    for (i, formula) in policy.formulas().iter().enumerate() {
+        println!("a{} = {formula}", i + 1);
+    }
     println!(
         "train reward {:.3} (restart {}), held-out mean over {} episodes {:.3} (std {:.3}){}",
         finished.found.reward,
@@ -378,6 +517,30 @@ fn search(args: SearchArgs) -> Result<(), String> {
     );
     println!("wrote {}", out.join("policy.json").display());
     Ok(())
+}
+
+/// The anchor a config names: shipped for the environment, none, or the copy in `dir`.
+fn load_anchor(choice: &str, spec: &env::EnvSpec, dir: &Path) -> Result<Option<Arc<MlpAnchor>>, String> {
+    let text = match choice {
+        "none" => return Ok(None),
+        "builtin" => match anchoring::builtin_anchor(&spec.qualified_id()) {
+            Some(text) => text.to_string(),
+            // A single action needs no anchor.
+            None if spec.action_size() == 1 => return Ok(None),
+            None => {
+                return Err(format!(
+                    "no anchor is shipped for {}: give --anchor FILE (dsp-anchor-mlp/1) or --anchor none",
+                    spec.qualified_id()
+                ));
+            }
+        },
+        file => {
+            let path = dir.join(file);
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?
+        }
+    };
+    let anchor = MlpAnchor::from_json(&text).map_err(|e| format!("anchor {choice}: {e}"))?;
+    Ok(Some(Arc::new(anchor)))
 }
 
 /// The policy to evaluate: a file, or expressions for an environment.
@@ -506,14 +669,14 @@ fn rollout(args: RolloutArgs) -> Result<(), String> {
 }
 
 fn envs() {
-    println!("{:<40} {:>4} {:>8} {:>6}  {:<11} summary", "id", "obs", "actions", "steps", "reference");
+    println!("{:<44} {:>4} {:>8} {:>6}  {:<11} summary", "id", "obs", "actions", "steps", "reference");
     for r in env::registry() {
         match r.make() {
             Some(e) => {
                 let s = e.spec();
                 let bounds: Vec<String> = s.action_bounds.iter().map(|(lo, hi)| format!("[{lo}, {hi}]")).collect();
                 println!(
-                    "{:<40} {:>4} {:>8} {:>6}  {:<11} {}; actions in {}",
+                    "{:<44} {:>4} {:>8} {:>6}  {:<11} {}; actions in {}",
                     r.qualified_id(),
                     s.observation_size,
                     s.action_size(),
@@ -523,7 +686,7 @@ fn envs() {
                     bounds.join(" ")
                 );
             }
-            None => println!("{:<40} (needs `--features {}`)", r.qualified_id(), r.feature.unwrap_or("?")),
+            None => println!("{:<44} (needs `--features {}`)", r.qualified_id(), r.feature.unwrap_or("?")),
         }
     }
 }

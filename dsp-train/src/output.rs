@@ -2,21 +2,49 @@
 //! directory, then a rename, so an interruption never leaves a half-written file.
 //!
 //! - `config.json`: the environment and the resolved configuration;
-//! - `checkpoint.bin`: every restart's state (postcard), to `--resume`;
-//! - `log.csv`: one row per iteration and restart;
-//! - `hall_of_fame.csv`: the best expressions of each restart;
-//! - `training.png`: the training curves;
+//! - `anchor.json`: the user's anchor file, when one was given;
+//! - `rounds.json`: every finished round: the expression fixed, the held-out reward of the
+//!   hybrid policy after it, the wall time;
+//! - per round (in `round-K-aD/` for a multi-action policy, else at the top):
+//!   - `checkpoint.bin`: every restart's state (postcard), to `--resume`;
+//!   - `log.csv`: one row per iteration and restart;
+//!   - `hall_of_fame.csv`: the best expressions of each restart;
+//!   - `training.png`: the training curves;
 //! - `policy.json`: the result (written by the caller).
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use dsp_train::config::SearchConfig;
+use dsp_train::search::anchoring::RoundRecord;
 use dsp_train::search::library::Library;
 use dsp_train::search::run::RunState;
 use serde::{Deserialize, Serialize};
 
 const CHECKPOINT_FORMAT: &str = "dsp-checkpoint/1";
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+pub const ANCHOR_FILE: &str = "anchor.json";
+pub const ROUNDS_FILE: &str = "rounds.json";
+
+/// The directory of round `k` (from 0), searching dimension `dim` (from 0), of `rounds`.
+pub fn round_dir(out: &Path, k: usize, dim: usize, rounds: usize) -> PathBuf {
+    if rounds == 1 { out.to_path_buf() } else { out.join(format!("round-{}-a{}", k + 1, dim + 1)) }
+}
+
+pub fn write_rounds(dir: &Path, rounds: &[RoundRecord]) -> Result<(), String> {
+    let text = serde_json::to_string_pretty(rounds).map_err(|e| e.to_string())?;
+    write_text(&dir.join(ROUNDS_FILE), &format!("{text}\n"))
+}
+
+/// The finished rounds; none if the search has not finished one.
+pub fn read_rounds(dir: &Path) -> Result<Vec<RoundRecord>, String> {
+    let path = dir.join(ROUNDS_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(format!("{}: {e}", path.display())),
+    }
+}
 
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), String> {
     let dir = match path.parent() {
@@ -64,11 +92,11 @@ struct Checkpoint {
 pub fn write_checkpoint(dir: &Path, states: &[RunState]) -> Result<(), String> {
     let bytes = postcard::to_stdvec(&Checkpoint { format: CHECKPOINT_FORMAT.into(), states: states.to_vec() })
         .map_err(|e| format!("checkpoint: {e}"))?;
-    write_bytes(&dir.join("checkpoint.bin"), &bytes)
+    write_bytes(&dir.join(CHECKPOINT_FILE), &bytes)
 }
 
 pub fn read_checkpoint(dir: &Path) -> Result<Vec<RunState>, String> {
-    let path = dir.join("checkpoint.bin");
+    let path = dir.join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let checkpoint: Checkpoint =
         postcard::from_bytes(&bytes).map_err(|e| format!("{}: not a dsp checkpoint ({e})", path.display()))?;

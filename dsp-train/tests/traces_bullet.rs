@@ -10,8 +10,13 @@
 //! exactly: a fresh pybullet_envs hopper's first episode earns a different first reward (it
 //! leaves the floor out of the mean position its initial potential is computed from), and the
 //! native hopper, which reproduces every later episode, earns that of the warm episodes.
+//!
+//! A debug build needs rubullet compiled without debug assertions (see
+//! `Simulation::touches`): `[profile.dev.package.rubullet] debug-assertions = false` in the
+//! workspace's `Cargo.toml`, or `--config 'profile.dev.package.rubullet.debug-assertions=false'`.
 
 use dsp_train::env::{self, Env, Step};
+use rubullet::{JointType, LoadModelFlags, Mode, PhysicsClient};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -195,6 +200,10 @@ fn time_feature_is_on_by_default_and_appends_the_remaining_fraction() {
             }
         }
     }
+    // Each registered id makes the environment that calls itself so.
+    for registration in env::registry().iter().filter(|r| r.feature == Some("bullet")) {
+        assert_eq!(registration.make().unwrap().spec().id, registration.id);
+    }
     // The swing-up never terminates: its last observation's feature is 0.
     let mut env = env::make("InvertedPendulumSwingupBulletEnv-v0").unwrap();
     let mut obs = vec![0.0; 6];
@@ -273,4 +282,146 @@ fn parallel_environments_step_as_one_does() {
     .join()
     .unwrap();
     assert_eq!(moved[15], 0.999);
+}
+
+/// A link as pybullet 3.2.7 loads it from pybullet_data's model: `getDynamicsInfo`'s mass, local
+/// inertia diagonal and centre of mass (in the link frame).
+#[derive(Clone, Copy)]
+struct ExpectedLink {
+    link: usize,
+    mass: f64,
+    inertia: [f64; 3],
+    centre: [f64; 3],
+}
+
+/// A joint as pybullet loads it: `getJointInfo`'s type and limits (lower > upper: unlimited).
+struct ExpectedJoint {
+    joint: usize,
+    kind: JointType,
+    limits: (f64, f64),
+}
+
+/// This crate's model files load the bodies that pybullet loads from the reference models: the
+/// figures below are pybullet's for `pybullet_data/mjcf/*.xml`, and the same importer must give
+/// them bit for bit from `models/`.
+#[test]
+fn model_files_load_the_reference_bodies() {
+    use JointType::{Fixed, Prismatic, Revolute};
+    let cart = ExpectedLink {
+        link: 1,
+        mass: 10.47197598009977,
+        inertia: [0.06981317528125984, 0.1745329382031496, 0.1745329382031496],
+        centre: [0.0; 3],
+    };
+    let pole_inertia = [0.217564678634353, 0.217564678634353, 0.020223927429446488];
+    let models: [(&str, Vec<ExpectedLink>, Vec<ExpectedJoint>); 3] = [
+        (
+            "inverted_pendulum_swingup.xml",
+            vec![
+                cart,
+                ExpectedLink {
+                    link: 3,
+                    mass: 5.018591545810472,
+                    inertia: [0.26639019844481543, 0.26653950154827094, 0.026650811429848154],
+                    centre: [0.0005000000237487257, 0.0, 0.30000001192092896],
+                },
+            ],
+            vec![
+                ExpectedJoint { joint: 0, kind: Prismatic, limits: (-1.0, 1.0) },
+                ExpectedJoint { joint: 1, kind: Fixed, limits: (0.0, -1.0) },
+                ExpectedJoint { joint: 2, kind: Revolute, limits: (1.0, 0.0) },
+            ],
+        ),
+        (
+            "inverted_double_pendulum.xml",
+            vec![
+                cart,
+                ExpectedLink {
+                    link: 3,
+                    mass: 4.198739082051421,
+                    inertia: pole_inertia,
+                    centre: [0.0, 0.0, 0.30000001192092896],
+                },
+                ExpectedLink {
+                    link: 5,
+                    mass: 4.198739082051421,
+                    inertia: pole_inertia,
+                    centre: [0.0, 0.0, 0.30000001192092896],
+                },
+            ],
+            vec![
+                ExpectedJoint { joint: 0, kind: Prismatic, limits: (-1.0, 1.0) },
+                ExpectedJoint { joint: 2, kind: Revolute, limits: (1.0, 0.0) },
+                ExpectedJoint { joint: 4, kind: Revolute, limits: (1.0, 0.0) },
+            ],
+        ),
+        (
+            "hopper.xml",
+            vec![
+                ExpectedLink {
+                    link: 3,
+                    mass: 3.665192295235619,
+                    inertia: [0.11264361102090639, 0.11264361102090639, 0.019792038721966075],
+                    centre: [0.0, 0.0, 1.25],
+                },
+                ExpectedLink {
+                    link: 5,
+                    mass: 4.057890077863049,
+                    inertia: [0.14517098787635424, 0.14517098787635424, 0.021912606783264114],
+                    centre: [0.0, 0.0, 0.824999988079071],
+                },
+                ExpectedLink {
+                    link: 7,
+                    mass: 2.781356678001823,
+                    inertia: [0.10689681448332983, 0.10689681448332983, 0.011867121560890273],
+                    centre: [0.0, 0.0, 0.350000012665987],
+                },
+                ExpectedLink {
+                    link: 9,
+                    mass: 5.3155743502388155,
+                    inertia: [0.03543716138442669, 0.17191452442281518, 0.17191452442281518],
+                    centre: [0.06499999761581421, 0.0, 0.10000000149011612],
+                },
+            ],
+            vec![
+                ExpectedJoint { joint: 0, kind: Prismatic, limits: (1.0, 0.0) },
+                ExpectedJoint { joint: 1, kind: Prismatic, limits: (1.0, 0.0) },
+                ExpectedJoint { joint: 2, kind: Revolute, limits: (1.0, 0.0) },
+                ExpectedJoint { joint: 4, kind: Revolute, limits: (-2.6179940700531006, 0.0) },
+                ExpectedJoint { joint: 6, kind: Revolute, limits: (-2.6179940700531006, 0.0) },
+                ExpectedJoint { joint: 8, kind: Revolute, limits: (-0.7853981852531433, 0.7853981852531433) },
+            ],
+        ),
+    ];
+    let joint_counts = [4, 6, 10];
+    for ((file, links, joints), joint_count) in models.iter().zip(joint_counts) {
+        let mut client = PhysicsClient::connect(Mode::Direct).unwrap();
+        let path = format!("{}/models/{file}", env!("CARGO_MANIFEST_DIR"));
+        let flags =
+            LoadModelFlags::URDF_USE_SELF_COLLISION | LoadModelFlags::URDF_USE_SELF_COLLISION_EXCLUDE_ALL_PARENTS;
+        let robot = *client.load_mjcf(&path, flags).unwrap().last().unwrap();
+        assert_eq!(client.get_num_joints(robot), joint_count, "{file}");
+        for expected in links {
+            let info = client.get_dynamics_info(robot, expected.link).unwrap();
+            let inertia: [f64; 3] = info.local_inertia_diagonal.into();
+            let centre: [f64; 3] = info.local_inertial_pose.translation.vector.into();
+            assert_eq!(
+                (bits(&[info.mass]), bits(&inertia), bits(&centre)),
+                (bits(&[expected.mass]), bits(&expected.inertia), bits(&expected.centre)),
+                "{file} link {}: mass {}, inertia {inertia:?}, centre {centre:?}",
+                expected.link,
+                info.mass
+            );
+        }
+        for expected in joints {
+            let info = client.get_joint_info(robot, expected.joint);
+            assert_eq!(info.joint_type, expected.kind, "{file} joint {}", expected.joint);
+            assert_eq!(
+                (info.joint_lower_limit, info.joint_upper_limit),
+                expected.limits,
+                "{file} joint {}",
+                expected.joint
+            );
+        }
+    }
 }

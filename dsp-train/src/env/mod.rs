@@ -210,6 +210,12 @@ impl Registration {
         }
     }
 
+    /// A registration for an environment defined outside dsp-train, so that the search and
+    /// the evaluators can run it (`id` names it in outputs; `reference` is not meaningful).
+    pub fn custom(id: &'static str, make: fn() -> Box<dyn Env>) -> Registration {
+        Registration { id, reference: Reference::Gym0154, feature: None, make: Some(make) }
+    }
+
     /// The environment, or `None` if this build lacks its feature.
     pub fn make(&self) -> Option<Box<dyn Env>> {
         self.make.map(|m| m())

@@ -105,13 +105,14 @@ impl SumForm {
 /// The outcome of constant optimization.
 #[derive(Clone, Debug)]
 pub struct Optimized {
-    pub expr: Expr,
+    /// Every action's expression after optimization (the original ones if nothing improved).
+    pub exprs: Vec<Expr>,
     /// Mean return on the optimization episodes before and after.
     pub before: f64,
     pub after: f64,
     /// Objective evaluations spent.
     pub evaluations: usize,
-    /// Whether the optimized expression replaced the original (it must do better).
+    /// Whether the optimized expressions replaced the originals (they must do better).
     pub improved: bool,
 }
 
@@ -123,35 +124,47 @@ pub fn mean_return_on(policy: &PolicyFile, registration: &Registration, seeds: &
     }
 }
 
-/// Fits the constants of action `action` of `policy` to the mean return over `seeds`.
+/// Fits the constants of the actions `dims` of `policy` together to the mean return over
+/// `seeds` (one CMA-ES run over all their parameters: in a multi-action policy the dimensions
+/// interact, and the ones found early were fitted against the anchor, not against each other).
 pub fn optimize(
     policy: &PolicyFile,
-    action: usize,
+    dims: &[usize],
     registration: &Registration,
     seeds: &[u64],
     evaluations: usize,
     seed: u64,
 ) -> Result<Optimized, EvalError> {
-    let original = policy.actions[action].clone();
-    let form = SumForm::of(&original);
+    let forms: Vec<SumForm> = dims.iter().map(|&d| SumForm::of(&policy.actions[d])).collect();
+    let widths: Vec<usize> = forms.iter().map(|f| f.initial().len()).collect();
     let n_inputs = policy.observation_size;
-    let score = |expr: &Expr| -> f64 {
+    let build = |params: &[f64]| -> Option<PolicyFile> {
         let mut candidate = policy.clone();
-        candidate.actions[action] = expr.clone();
-        mean_return_on(&candidate, registration, seeds)
+        let mut at = 0;
+        for ((form, &width), &dim) in forms.iter().zip(&widths).zip(dims) {
+            candidate.actions[dim] = form.build(&params[at..at + width], n_inputs)?;
+            at += width;
+        }
+        Some(candidate)
     };
-    let before = score(&original);
-    let start = form.initial();
+    let score = |p: &PolicyFile| mean_return_on(p, registration, seeds);
+    let before = score(policy);
+    let start: Vec<f64> = forms.iter().flat_map(|f| f.initial()).collect();
+    let unchanged =
+        |evaluations| Optimized { exprs: policy.actions.clone(), before, after: before, evaluations, improved: false };
+    if start.is_empty() {
+        return Ok(unchanged(0));
+    }
     // Search in relative units: parameter i moves by about max(|p_i|, 0.1) per unit step.
     let scales: Vec<f64> = start.iter().map(|p| p.abs().max(0.1)).collect();
     let point = |u: &DVector<f64>| -> Vec<f64> {
         start.iter().zip(&scales).zip(u.iter()).map(|((p, s), u)| p + s * u).collect()
     };
     let objective = |u: &DVector<f64>| -> f64 {
-        match form.build(&point(u), n_inputs) {
+        match build(&point(u)) {
             // CMA-ES minimizes; a policy that cannot be built is as bad as it gets.
-            Some(expr) => {
-                let r = score(&expr);
+            Some(candidate) => {
+                let r = score(&candidate);
                 if r.is_finite() { -r } else { 1e300 }
             }
             None => 1e300,
@@ -164,17 +177,16 @@ pub fn optimize(
         .map_err(|e| EvalError(format!("constant optimization: {e:?}")))?;
     let result = cma.run();
     let evaluations_done = cma.function_evals();
-    let best = result.overall_best.map(|b| point(&b.point)).and_then(|p| form.build(&p, n_inputs));
-    match best {
-        Some(expr) => {
-            let after = score(&expr);
+    match result.overall_best.and_then(|b| build(&point(&b.point))) {
+        Some(best) => {
+            let after = score(&best);
             if after > before {
-                Ok(Optimized { expr, before, after, evaluations: evaluations_done, improved: true })
+                Ok(Optimized { exprs: best.actions, before, after, evaluations: evaluations_done, improved: true })
             } else {
-                Ok(Optimized { expr: original, before, after: before, evaluations: evaluations_done, improved: false })
+                Ok(unchanged(evaluations_done))
             }
         }
-        None => Ok(Optimized { expr: original, before, after: before, evaluations: evaluations_done, improved: false }),
+        None => Ok(unchanged(evaluations_done)),
     }
 }
 

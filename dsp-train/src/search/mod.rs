@@ -5,6 +5,7 @@
 //! Parallelism lives in the current rayon pool (the binary builds one with `threads` workers);
 //! every result is independent of the number of threads.
 
+pub mod anchoring;
 pub mod constants;
 pub mod generator;
 pub mod library;
@@ -19,7 +20,8 @@ use dsp_codegen::{Evaluation, FloatType, PolicyFile, Provenance};
 
 use crate::config::SearchConfig;
 use crate::env::{self, EnvSpec, Registration};
-use crate::evaluate::{EvalError, evaluate};
+use crate::evaluate::{EvalError, evaluate, evaluate_hybrid};
+use crate::hybrid::{Hybrid, Source};
 use crate::rollout::ReturnStats;
 use library::Library;
 use prior::Prior;
@@ -38,34 +40,77 @@ impl std::fmt::Display for SearchError {
 
 impl std::error::Error for SearchError {}
 
-/// A configured search in one environment.
+/// A configured search for one action dimension of a policy in one environment.
 pub struct Search {
     pub config: SearchConfig,
     pub registration: Registration,
     pub spec: EnvSpec,
     pub library: Library,
+    /// The policy the candidates slot into: the other dimensions' sources.
+    pub frame: Hybrid,
+    /// The dimension searched.
+    pub dim: usize,
     prior: Prior,
     reward: RewardFunction,
 }
 
 impl Search {
+    /// A search for a single-action environment.
     pub fn new(env_id: &str, config: SearchConfig) -> Result<Search, SearchError> {
-        config.validate().map_err(|e| SearchError(format!("config: {e}")))?;
         let registration = env::lookup(env_id).map_err(|e| SearchError(e.to_string()))?;
-        let env = env::make(env_id).map_err(|e| SearchError(e.to_string()))?;
-        let spec = env.spec().clone();
+        Search::single(registration, config)
+    }
+
+    /// A search for a single-action environment given by its registration (built-in or
+    /// [`Registration::custom`]).
+    pub fn single(registration: Registration, config: SearchConfig) -> Result<Search, SearchError> {
+        let spec = make(&registration)?.spec().clone();
         if spec.action_size() != 1 {
             return Err(SearchError(format!(
-                "{} has {} action dimensions; multi-action policies are found one dimension at a time with anchoring",
+                "{} has {} action dimensions: they are found one at a time, against an anchor (see docs/anchoring.md)",
                 spec.id,
                 spec.action_size()
+            )));
+        }
+        let frame = Hybrid {
+            observation_size: spec.observation_size,
+            bounds: spec.action_bounds.clone(),
+            sources: vec![Source::Zero],
+            anchor: None,
+        };
+        Search::round(registration, config, frame, 0)
+    }
+
+    /// A search for dimension `dim` of `frame`, whose other dimensions stay as they are: one
+    /// round of the anchoring algorithm ([`anchoring`]).
+    pub fn round(
+        registration: Registration,
+        config: SearchConfig,
+        frame: Hybrid,
+        dim: usize,
+    ) -> Result<Search, SearchError> {
+        config.validate().map_err(|e| SearchError(format!("config: {e}")))?;
+        let spec = make(&registration)?.spec().clone();
+        if frame.sources.len() != spec.action_size() || dim >= spec.action_size() {
+            return Err(SearchError(format!(
+                "dimension {} of a {}-action policy for {}",
+                dim + 1,
+                frame.sources.len(),
+                spec.id
             )));
         }
         let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)
             .map_err(|e| SearchError(format!("config: library: {e}")))?;
         let prior = Prior::new(&library, config.prior.clone());
-        let reward = RewardFunction::new(registration, library.clone(), spec.action_bounds[0], config.train_seeds());
-        Ok(Search { config, registration, spec, library, prior, reward })
+        let reward = RewardFunction::new(registration, library.clone(), &frame, dim, config.train_seeds());
+        Ok(Search { config, registration, spec, library, frame, dim, prior, reward })
+    }
+
+    /// The frame with `tokens` as the searched dimension.
+    pub fn hybrid(&self, tokens: &[u8]) -> Hybrid {
+        let mut h = self.frame.clone();
+        h.sources[self.dim] = Source::Expr(self.library.expr(tokens));
+        h
     }
 
     /// Fresh states for every restart.
@@ -119,25 +164,47 @@ impl Search {
         best
     }
 
-    /// The policy file for a token sequence, without provenance.
-    pub fn policy(&self, tokens: &[u8]) -> PolicyFile {
-        let expr = self.library.expr(tokens);
+    /// The policy file for a token sequence (all other dimensions being expressions), without
+    /// provenance; `None` while some dimension is still an anchor or zero.
+    pub fn policy(&self, tokens: &[u8]) -> Option<PolicyFile> {
+        let actions = self.hybrid(tokens).expressions()?;
         let mut policy = PolicyFile::new(
             Some(self.spec.qualified_id()),
             self.spec.observation_size,
             self.spec.action_bounds.clone(),
-            vec![expr],
+            actions,
         )
         .unwrap_or_else(|e| panic!("a sampled expression does not fit its environment: {e}"));
         policy.library = self.library.names();
-        policy
+        Some(policy)
     }
 
-    /// Constant optimization (if enabled) and held-out evaluation of the best expression;
-    /// returns the final policy with its provenance.
+    /// The best expression of this round, and the held-out return of the hybrid it completes
+    /// (expressions found so far, the anchor for the rest).
+    pub fn round_result(&self, states: &[RunState]) -> Result<RoundResult, SearchError> {
+        let (restart, best) = self.best(states).ok_or_else(|| SearchError("no expression was evaluated".into()))?;
+        let hybrid = self.hybrid(&best.tokens);
+        let c = &self.config;
+        let heldout = evaluate_hybrid(&hybrid, &self.registration, c.evaluation.first_seed, c.evaluation.episodes)
+            .map_err(|e| SearchError(e.to_string()))?;
+        Ok(RoundResult {
+            dim: self.dim,
+            restart,
+            found: best.clone(),
+            expr: self.library.expr(&best.tokens),
+            hybrid,
+            heldout,
+        })
+    }
+
+    /// Constant optimization (if enabled) and held-out evaluation of the best expression, which
+    /// completes the policy (every other dimension already an expression); returns the final
+    /// policy with its provenance.
     pub fn finish(&self, states: &[RunState]) -> Result<Finished, SearchError> {
         let (restart, best) = self.best(states).ok_or_else(|| SearchError("no expression was evaluated".into()))?;
-        let found = self.policy(&best.tokens);
+        let found = self.policy(&best.tokens).ok_or_else(|| {
+            SearchError("the policy is not fully symbolic yet: some dimensions still come from the anchor".into())
+        })?;
         let c = &self.config;
         let heldout = |p: &PolicyFile| {
             evaluate(p, &self.registration, c.evaluation.first_seed, c.evaluation.episodes, FloatType::F64)
@@ -146,44 +213,59 @@ impl Search {
         let before = heldout(&found)?;
         let mut policy = found.clone();
         let mut optimization = None;
-        let mut simplified_text = None;
+        let mut simplified = Vec::new();
         if c.constant_optimization.enabled {
-            // Constants are fitted on the simplified expression (like terms collected, so each
-            // coefficient is one parameter), on more episodes than training used; the result
-            // replaces the found expression only if it does better on those episodes.
+            // Constants are fitted on the simplified expressions (like terms collected, so each
+            // coefficient is one parameter), all dimensions at once, on more episodes than
+            // training used; the result replaces the found policy only if it does better on
+            // those episodes and on as many validation episodes again (fitted constants can
+            // overfit the episodes they were fitted on: MountainCar lost 1.6 held-out points
+            // that way before this check).
             let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64).map(|i| c.train_seed + i).collect();
             let found_score = constants::mean_return_on(&found, &self.registration, &seeds);
             let mut start = found.clone();
             if ["add", "sub", "mul"].iter().all(|op| self.library.names().iter().any(|n| n == op)) {
-                start.actions[0] = simplify::simplify(&found.actions[0]);
-                simplified_text = Some(dsp_codegen::infix::print(&start.actions[0]));
+                for e in &mut start.actions {
+                    *e = simplify::simplify(e);
+                    simplified.push(dsp_codegen::infix::print(e));
+                }
             }
-            let result =
-                constants::optimize(&start, 0, &self.registration, &seeds, c.constant_optimization.evaluations, c.seed)
-                    .map_err(|e| SearchError(e.to_string()))?;
-            let improved = result.after > found_score;
+            let dims: Vec<usize> = (0..start.actions.len()).collect();
+            let result = constants::optimize(
+                &start,
+                &dims,
+                &self.registration,
+                &seeds,
+                c.constant_optimization.evaluations,
+                c.seed,
+            )
+            .map_err(|e| SearchError(e.to_string()))?;
+            let validation_seeds: Vec<u64> = (0..c.constant_optimization.validation_episodes as u64)
+                .map(|i| c.constant_optimization.validation_seed + i)
+                .collect();
+            let mut candidate = found.clone();
+            candidate.actions = result.exprs.clone();
+            let validation = (
+                constants::mean_return_on(&found, &self.registration, &validation_seeds),
+                constants::mean_return_on(&candidate, &self.registration, &validation_seeds),
+            );
+            let improved = result.after > found_score && validation.1 > validation.0;
             if improved {
-                policy.actions[0] = result.expr.clone();
+                policy.actions = result.exprs.clone();
             }
-            optimization = Some(constants::Optimized { before: found_score, improved, ..result });
+            optimization = Some((constants::Optimized { before: found_score, improved, ..result }, validation));
         }
-        let after = if optimization.as_ref().is_some_and(|o| o.improved) { heldout(&policy)? } else { before };
-        let evaluation = |s: &ReturnStats| Evaluation {
-            episodes: s.episodes,
-            first_seed: c.evaluation.first_seed,
-            precision: "f64".into(),
-            mean: s.mean,
-            std: s.std,
-            min: s.min,
-            max: s.max,
-        };
+        let after = if optimization.as_ref().is_some_and(|(o, _)| o.improved) { heldout(&policy)? } else { before };
         let mut extra = serde_json::Map::new();
         extra.insert("restart".into(), restart.into());
-        extra.insert("expression_found".into(), dsp_codegen::infix::print(&found.actions[0]).into());
-        if let Some(text) = simplified_text {
-            extra.insert("expression_simplified".into(), text.into());
+        let texts =
+            |ps: &PolicyFile| -> serde_json::Value { ps.formulas().into_iter().map(serde_json::Value::from).collect() };
+        extra.insert("expressions_found".into(), texts(&found));
+        if !simplified.is_empty() {
+            extra
+                .insert("expressions_simplified".into(), simplified.into_iter().map(serde_json::Value::from).collect());
         }
-        if let Some(o) = &optimization {
+        if let Some((o, validation)) = &optimization {
             extra.insert(
                 "constant_optimization".into(),
                 serde_json::json!({
@@ -191,16 +273,20 @@ impl Search {
                     "evaluations": o.evaluations,
                     "train_reward_before": o.before,
                     "train_reward_after": o.after,
+                    "validation_episodes": c.constant_optimization.validation_episodes,
+                    "validation_before": validation.0,
+                    "validation_after": validation.1,
                     "improved": o.improved,
                 }),
             );
         }
+        let optimization = optimization.map(|(o, _)| o);
         policy.provenance = Some(Provenance {
             dsp_version: env!("CARGO_PKG_VERSION").into(),
             seed: Some(c.seed),
             train_reward: Some(best.reward),
-            heldout: Some(evaluation(&after)),
-            heldout_before_constant_optimization: optimization.as_ref().map(|_| evaluation(&before)),
+            heldout: Some(evaluation_of(&after, c)),
+            heldout_before_constant_optimization: optimization.as_ref().map(|_| evaluation_of(&before, c)),
             config: serde_json::to_value(c).ok(),
             extra: extra.into_iter().collect(),
         });
@@ -213,6 +299,43 @@ impl Search {
             optimization,
         })
     }
+}
+
+fn make(registration: &Registration) -> Result<Box<dyn env::Env>, SearchError> {
+    registration.make().ok_or_else(|| {
+        SearchError(
+            env::EnvError::NeedsFeature {
+                id: registration.qualified_id(),
+                feature: registration.feature.unwrap_or("?"),
+            }
+            .to_string(),
+        )
+    })
+}
+
+/// Held-out statistics as policy.json records them.
+pub fn evaluation_of(s: &ReturnStats, c: &SearchConfig) -> Evaluation {
+    Evaluation {
+        episodes: s.episodes,
+        first_seed: c.evaluation.first_seed,
+        precision: "f64".into(),
+        mean: s.mean,
+        std: s.std,
+        min: s.min,
+        max: s.max,
+    }
+}
+
+/// One round of a multi-action search.
+#[derive(Clone, Debug)]
+pub struct RoundResult {
+    pub dim: usize,
+    pub restart: usize,
+    pub found: Scored,
+    pub expr: dsp_codegen::Expr,
+    /// The policy after the round: expressions so far, anchor for the rest.
+    pub hybrid: Hybrid,
+    pub heldout: ReturnStats,
 }
 
 /// The result of a finished search.

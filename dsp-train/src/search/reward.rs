@@ -1,6 +1,7 @@
 //! The policy evaluator (method.md section 5): a candidate's reward is its mean return over a
 //! fixed set of training episodes, its actions computed by dsp-runtime exactly as firmware
-//! would compute them.
+//! would compute them (the other action dimensions, in a multi-action search, by the expressions
+//! already found and the anchor).
 //!
 //! The episodes run in lockstep: one environment per training seed, and every step the policy
 //! computes all their actions in one batched call ([`dsp_runtime::Policy::act_lanes`]). That
@@ -8,21 +9,21 @@
 //! candidate provably cannot reach the threshold the trainer still cares about: the returns so
 //! far plus every episode's [`Env::return_bound`] are an upper bound on its reward.
 
-use dsp_runtime::{Policy, PolicyParts, Token};
-
 use super::library::Library;
 use super::run::{Outcome, Scorer};
 use crate::env::{Env, Registration};
+use crate::hybrid::{Assembly, Hybrid};
 
 /// How often (in steps) a running evaluation compares its bound with the threshold.
 const CHECK_EVERY: usize = 8;
 
-/// Scores token sequences in one environment.
+/// Scores token sequences for one action dimension of a hybrid policy in one environment.
 #[derive(Clone)]
 pub struct RewardFunction {
     registration: Registration,
     library: Library,
-    bounds: (f64, f64),
+    assembly: Assembly,
+    n_actions: usize,
     seeds: Vec<u64>,
 }
 
@@ -31,15 +32,21 @@ pub struct Worker {
     envs: Vec<Box<dyn Env>>,
     obs: Vec<f64>,
     actions: Vec<f64>,
-    scratch: Vec<f64>,
     returns: Vec<f64>,
     done: Vec<bool>,
 }
 
 impl RewardFunction {
-    /// Rewards for single-action policies of `registration`'s environment.
-    pub fn new(registration: Registration, library: Library, bounds: (f64, f64), seeds: Vec<u64>) -> RewardFunction {
-        RewardFunction { registration, library, bounds, seeds }
+    /// Rewards for expressions of dimension `dim` of `frame` (whose other dimensions are fixed).
+    pub fn new(
+        registration: Registration,
+        library: Library,
+        frame: &Hybrid,
+        dim: usize,
+        seeds: Vec<u64>,
+    ) -> RewardFunction {
+        let assembly = Assembly::new(frame, library.const_pool(), Some(dim));
+        RewardFunction { registration, library, assembly, n_actions: frame.sources.len(), seeds }
     }
 
     fn make_env(&self) -> Box<dyn Env> {
@@ -51,22 +58,6 @@ impl RewardFunction {
 
     pub fn seeds(&self) -> &[u64] {
         &self.seeds
-    }
-
-    /// The f64 bytecode of the single-action policy `tokens` stands for.
-    pub fn bytecode(&self, tokens: &[u8]) -> Vec<u8> {
-        let program: Vec<Token> = self.library.runtime_tokens(tokens);
-        let programs: [&[Token]; 1] = [&program];
-        let parts = PolicyParts {
-            n_inputs: self.library.n_inputs(),
-            bounds: &[self.bounds],
-            consts: self.library.const_pool(),
-            programs: &programs,
-        };
-        // Sampled sequences are complete, in-range expressions: encoding cannot fail.
-        let mut bytes = vec![0; parts.encoded_len().unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"))];
-        parts.encode(&mut bytes).unwrap_or_else(|e| panic!("sampled an unencodable policy: {e}"));
-        bytes
     }
 }
 
@@ -80,19 +71,19 @@ impl Scorer for RewardFunction {
         Worker {
             envs,
             obs: vec![0.0; lanes * n_obs],
-            actions: vec![0.0; lanes],
-            scratch: Vec::new(),
+            actions: vec![0.0; lanes * self.n_actions],
             returns: vec![0.0; lanes],
             done: vec![false; lanes],
         }
     }
 
     fn score(&self, w: &mut Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {
-        let bytes = self.bytecode(tokens);
-        let policy = Policy::<f64>::decode(&bytes).unwrap_or_else(|e| panic!("encoder and decoder disagree: {e}"));
+        let candidate = self.library.runtime_tokens(tokens);
+        let bytes = self.assembly.bytecode(Some(&candidate));
+        let mut actor = self.assembly.actor(bytes.as_deref());
         let lanes = self.seeds.len();
-        let n_obs = policy.n_inputs();
-        w.scratch.resize(policy.stack_depth() * lanes, 0.0);
+        let n_obs = w.obs.len() / lanes;
+        let n_act = self.n_actions;
         for (k, (env, obs)) in w.envs.iter_mut().zip(w.obs.chunks_exact_mut(n_obs)).enumerate() {
             env.reset(self.seeds[k], obs);
         }
@@ -102,13 +93,12 @@ impl Scorer for RewardFunction {
         let mut next = vec![0.0; n_obs];
         let mut step = 0;
         while active > 0 {
-            // Sizes come from the same policy and environment: this cannot fail.
-            let _ = policy.act_lanes(lanes, &w.obs, &mut w.actions, &mut w.scratch);
+            actor.act(lanes, &w.obs, step, &mut w.actions);
             for k in 0..lanes {
                 if w.done[k] {
                     continue;
                 }
-                let s = w.envs[k].step(&w.actions[k..k + 1], &mut next);
+                let s = w.envs[k].step(&w.actions[k * n_act..(k + 1) * n_act], &mut next);
                 w.obs[k * n_obs..(k + 1) * n_obs].copy_from_slice(&next);
                 w.returns[k] += s.reward;
                 if s.done() {

@@ -1,0 +1,280 @@
+//! The anchoring algorithm (method.md section 8): a policy with n action dimensions is found in
+//! rounds, one dimension per round. In a round, the dimensions already found are their
+//! expressions, the searched one is the candidate, and the rest come from the anchor (or are
+//! zero without one); the round's best expression is fixed for the rounds after it. The
+//! learning signal is always the closed-loop reward of the whole policy.
+//!
+//! The user chooses the order of the rounds and can fix any dimension beforehand to an
+//! expression, to the anchor or to zero ([`AnchoringConfig`]). [`Plan`] turns that into the
+//! rounds and, given the rounds done so far ([`RoundRecord`]), the frame of the next one: so a
+//! search resumes after any round from its records alone.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use dsp_codegen::{Evaluation, Expr, Term};
+use serde::{Deserialize, Serialize};
+
+use crate::anchor::MlpAnchor;
+use crate::config::ConfigError;
+use crate::env::EnvSpec;
+use crate::hybrid::{Hybrid, Source};
+
+/// How a multi-action search is organized (the `anchoring` block of the config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AnchoringConfig {
+    /// `builtin` (the shipped anchor for the environment), `none` (unsearched dimensions are
+    /// zero), or the name of an anchor file in the search directory (the binary copies the
+    /// user's file there, so a resumed search uses the same network).
+    pub anchor: String,
+    /// Action dimensions (from 1) in the order they are searched; empty: every dimension not
+    /// fixed, in ascending order.
+    pub order: Vec<usize>,
+    /// Dimensions (from 1) fixed beforehand: `anchor`, `zero`, or an infix expression.
+    pub fixed: BTreeMap<usize, String>,
+}
+
+impl Default for AnchoringConfig {
+    fn default() -> Self {
+        AnchoringConfig { anchor: "builtin".into(), order: Vec::new(), fixed: BTreeMap::new() }
+    }
+}
+
+fn bad(path: &str, message: impl Into<String>) -> ConfigError {
+    ConfigError { path: format!("anchoring.{path}"), message: message.into() }
+}
+
+/// The result of one round, as `rounds.json` keeps it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoundRecord {
+    /// Round number, from 1.
+    pub round: usize,
+    /// The dimension searched, from 1.
+    pub dim: usize,
+    /// The expression fixed, readable.
+    pub expr: String,
+    /// The same in prefix tokens: what a resumed search reads back, exactly.
+    pub prefix: Vec<String>,
+    /// Its training reward (mean return on the training episodes, within the round's frame).
+    pub train_reward: f64,
+    /// The restart it came from.
+    pub restart: usize,
+    /// The hybrid policy after the round: `a1 = ...; a2 = anchor`.
+    pub policy: String,
+    /// Held-out return of that hybrid.
+    pub heldout: Evaluation,
+    /// Wall time of the round in this process (a resumed round counts the last session).
+    pub wall_seconds: f64,
+}
+
+impl RoundRecord {
+    /// The expression, read back from its prefix tokens.
+    pub fn expression(&self, n_inputs: usize) -> Result<Expr, String> {
+        let terms = self
+            .prefix
+            .iter()
+            .map(|t| {
+                dsp_codegen::expr::parse_term(t).ok_or_else(|| format!("round {}: unknown token {t:?}", self.round))
+            })
+            .collect::<Result<Vec<Term>, String>>()?;
+        Expr::new(terms, n_inputs).map_err(|e| format!("round {}: {e}", self.round))
+    }
+}
+
+/// The rounds of a search and the policy they start from.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The dimension (from 0) searched in each round.
+    pub rounds: Vec<usize>,
+    /// Every dimension's source before the first round: fixed ones as given, searched ones
+    /// from the anchor (zero without one).
+    pub start: Hybrid,
+}
+
+impl Plan {
+    /// The plan for `spec` under `config`, with `anchor` (`None` for `anchor: none`).
+    pub fn new(spec: &EnvSpec, config: &AnchoringConfig, anchor: Option<Arc<MlpAnchor>>) -> Result<Plan, ConfigError> {
+        let n = spec.action_size();
+        if let Some(a) = &anchor {
+            a.check_fits(spec).map_err(|e| bad("anchor", e.to_string()))?;
+        }
+        let mut sources: Vec<Option<Source>> = vec![None; n];
+        for (&dim, text) in &config.fixed {
+            if dim == 0 || dim > n {
+                return Err(bad("fixed", format!("dimension {dim}: {} has dimensions 1 to {n}", spec.qualified_id())));
+            }
+            let source = match text.trim() {
+                "anchor" if anchor.is_none() => {
+                    return Err(bad(&format!("fixed.{dim}"), "fixed to the anchor, but the search has no anchor"));
+                }
+                "anchor" => Source::Anchor,
+                // As an expression, so that the final policy stays fully symbolic.
+                "zero" => Source::Expr(
+                    Expr::new(vec![Term::Const(0.0)], spec.observation_size)
+                        .map_err(|e| bad("fixed", e.to_string()))?,
+                ),
+                expr => Source::Expr(
+                    dsp_codegen::infix::parse(expr, spec.observation_size)
+                        .map_err(|e| bad(&format!("fixed.{dim}"), format!("{expr:?}: {e}")))?,
+                ),
+            };
+            sources[dim - 1] = Some(source);
+        }
+        let rounds: Vec<usize> = if config.order.is_empty() {
+            (0..n).filter(|d| sources[*d].is_none()).collect()
+        } else {
+            let mut seen = vec![false; n];
+            for &dim in &config.order {
+                if dim == 0 || dim > n {
+                    return Err(bad(
+                        "order",
+                        format!("dimension {dim}: {} has dimensions 1 to {n}", spec.qualified_id()),
+                    ));
+                }
+                if config.fixed.contains_key(&dim) {
+                    return Err(bad("order", format!("dimension {dim} is fixed, so it is not searched")));
+                }
+                if std::mem::replace(&mut seen[dim - 1], true) {
+                    return Err(bad("order", format!("dimension {dim} appears twice")));
+                }
+            }
+            if let Some(missing) = (0..n).find(|d| !seen[*d] && sources[*d].is_none()) {
+                return Err(bad(
+                    "order",
+                    format!("dimension {} is neither searched nor fixed: add it to the order or fix it", missing + 1),
+                ));
+            }
+            config.order.iter().map(|d| d - 1).collect()
+        };
+        if rounds.is_empty() {
+            return Err(bad("fixed", "every dimension is fixed: there is nothing to search"));
+        }
+        let unsearched = if anchor.is_some() { Source::Anchor } else { Source::Zero };
+        let start = Hybrid {
+            observation_size: spec.observation_size,
+            bounds: spec.action_bounds.clone(),
+            sources: sources.into_iter().map(|s| s.unwrap_or_else(|| unsearched.clone())).collect(),
+            anchor,
+        };
+        Ok(Plan { rounds, start })
+    }
+
+    /// The policy after the rounds `done` (in order): their expressions fixed.
+    pub fn after(&self, done: &[RoundRecord]) -> Result<Hybrid, String> {
+        if done.len() > self.rounds.len() {
+            return Err(format!("{} rounds recorded, the plan has {}", done.len(), self.rounds.len()));
+        }
+        let mut hybrid = self.start.clone();
+        for (k, record) in done.iter().enumerate() {
+            let dim = self.rounds[k];
+            if record.round != k + 1 || record.dim != dim + 1 {
+                return Err(format!(
+                    "round {} searched dimension {}, the plan says round {} searches dimension {}",
+                    record.round,
+                    record.dim,
+                    k + 1,
+                    dim + 1
+                ));
+            }
+            hybrid.sources[dim] = Source::Expr(record.expression(hybrid.observation_size)?);
+        }
+        Ok(hybrid)
+    }
+
+    /// Whether the policy is fully symbolic once every round is done: no dimension fixed to the
+    /// anchor.
+    pub fn ends_symbolic(&self) -> bool {
+        self.start.sources.iter().enumerate().all(|(d, s)| matches!(s, Source::Expr(_)) || self.rounds.contains(&d))
+    }
+}
+
+/// The anchor shipped for a built-in environment: the paper's pre-trained network (v3 ids use
+/// the v2 anchor: the dynamics are the same, see docs/environments.md).
+pub fn builtin_anchor(env_id: &str) -> Option<&'static str> {
+    let name = env_id.rsplit(':').next().unwrap_or(env_id);
+    Some(match name {
+        "LunarLanderContinuous-v2" | "LunarLanderContinuous-v3" => {
+            include_str!("../../anchors/LunarLanderContinuous-v2.json")
+        }
+        "BipedalWalker-v2" | "BipedalWalker-v3" => include_str!("../../anchors/BipedalWalker-v2.json"),
+        "HopperBulletEnv-v0" | "HopperBulletEnv-v0-notime" => include_str!("../../anchors/HopperBulletEnv-v0.json"),
+        _ => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{ObsPrecision, Reference};
+
+    fn spec(actions: usize) -> EnvSpec {
+        EnvSpec {
+            id: "Toy-v0",
+            reference: Reference::Gym0154,
+            observation_size: 2,
+            action_bounds: vec![(-1.0, 1.0); actions],
+            max_episode_steps: 10,
+            observation_precision: ObsPrecision::F64,
+            reward_scale: (0.0, 1.0),
+            summary: "",
+        }
+    }
+
+    fn config(order: &[usize], fixed: &[(usize, &str)]) -> AnchoringConfig {
+        AnchoringConfig {
+            anchor: "none".into(),
+            order: order.to_vec(),
+            fixed: fixed.iter().map(|(d, t)| (*d, t.to_string())).collect(),
+        }
+    }
+
+    #[test]
+    fn rounds_default_to_the_unfixed_dimensions_in_order() {
+        let plan = Plan::new(&spec(3), &config(&[], &[(2, "s1 + 0.5")]), None).unwrap();
+        assert_eq!(plan.rounds, [0, 2]);
+        assert!(matches!(plan.start.sources[1], Source::Expr(_)));
+        assert_eq!(plan.start.sources[0], Source::Zero);
+        assert!(plan.ends_symbolic());
+        let zero = Plan::new(&spec(2), &config(&[], &[(1, "zero")]), None).unwrap();
+        assert!(zero.ends_symbolic());
+        assert_eq!(zero.rounds, [1]);
+    }
+
+    #[test]
+    fn bad_orders_and_fixes_are_named() {
+        let err =
+            |order: &[usize], fixed: &[(usize, &str)]| Plan::new(&spec(3), &config(order, fixed), None).unwrap_err();
+        assert!(err(&[1, 2], &[]).message.contains("dimension 3 is neither searched nor fixed"));
+        assert!(err(&[1, 1, 2, 3], &[]).message.contains("appears twice"));
+        assert!(err(&[4, 1, 2, 3], &[]).message.contains("dimension 4"));
+        assert!(err(&[1, 2, 3], &[(2, "s1")]).message.contains("dimension 2 is fixed"));
+        let e = err(&[], &[(2, "s9")]);
+        assert_eq!(e.path, "anchoring.fixed.2");
+        assert!(err(&[], &[(1, "anchor")]).message.contains("no anchor"));
+        assert!(err(&[], &[(1, "zero"), (2, "0"), (3, "s1")]).message.contains("nothing to search"));
+    }
+
+    #[test]
+    fn records_replay_into_the_frame_of_the_next_round() {
+        let plan = Plan::new(&spec(2), &config(&[2, 1], &[]), None).unwrap();
+        assert_eq!(plan.rounds, [1, 0]);
+        let expr = dsp_codegen::infix::parse("s1 - 0.25*s2", 2).unwrap();
+        let record = RoundRecord {
+            round: 1,
+            dim: 2,
+            expr: dsp_codegen::infix::print(&expr),
+            prefix: expr.prefix_strings(),
+            train_reward: 1.0,
+            restart: 0,
+            policy: String::new(),
+            heldout: Evaluation::default(),
+            wall_seconds: 0.0,
+        };
+        let after = plan.after(std::slice::from_ref(&record)).unwrap();
+        assert_eq!(after.sources, [Source::Zero, Source::Expr(expr)]);
+        let wrong = RoundRecord { dim: 1, ..record };
+        assert!(plan.after(&[wrong]).unwrap_err().contains("the plan says round 1 searches dimension 2"));
+    }
+}
