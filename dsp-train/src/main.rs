@@ -742,7 +742,12 @@ fn stability(args: StabilityArgs) -> Result<(), String> {
     println!(
         "action there: {:.6}{}",
         a.action,
-        if a.saturated {
+        if a.saturated && !a.raw_action.is_finite() {
+            format!(
+                " (raw {}: not finite, so the action is 0 (docs/semantics.md), constant nearby: the policy gives no feedback to first order)",
+                a.raw_action
+            )
+        } else if a.saturated {
             format!(
                 " (raw {:.6}: saturated, the clip holds it constant so the policy gives no feedback to first order)",
                 a.raw_action

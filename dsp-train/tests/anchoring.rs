@@ -15,8 +15,7 @@ use dsp_train::evaluate::evaluate_hybrid;
 use dsp_train::hybrid::Source;
 use dsp_train::search::Search;
 use dsp_train::search::anchoring::{AnchoringConfig, Plan, RoundRecord};
-use dsp_train::search::library::Library;
-use dsp_train::search::run::{Observer, RunState};
+use dsp_train::search::run::Silent;
 
 const STEPS: usize = 5;
 
@@ -95,16 +94,6 @@ fn anchor() -> Arc<MlpAnchor> {
     Arc::new(MlpAnchor::from_json(json).unwrap())
 }
 
-struct Quiet;
-
-impl Observer for Quiet {
-    fn iteration(&self, _: &RunState, _: &Library) {}
-    fn checkpoint(&self, _: &RunState) {}
-    fn should_stop(&self) -> bool {
-        false
-    }
-}
-
 fn config() -> SearchConfig {
     let mut c = SearchConfig::default();
     c.library.ops = ["add", "sub", "mul"].iter().map(|s| s.to_string()).collect();
@@ -160,7 +149,7 @@ fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
         }
         let search = Search::round(registration, config.clone(), frame, dim).unwrap();
         let mut states = search.initial_states();
-        search.run(&mut states, &Quiet);
+        search.run(&mut states, &Silent);
         let result = search.round_result(&states).unwrap();
         assert!(
             is_twice(&result.expr, dim),

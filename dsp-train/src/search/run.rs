@@ -110,6 +110,17 @@ pub trait Observer: Sync {
     fn should_stop(&self) -> bool;
 }
 
+/// An observer that reports nothing and never stops a run: for library users and tests.
+pub struct Silent;
+
+impl Observer for Silent {
+    fn iteration(&self, _: &RunState, _: &Library) {}
+    fn checkpoint(&self, _: &RunState) {}
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
 /// The (1 - epsilon) quantile with numpy's "higher" interpolation: the smallest sample at or
 /// above the virtual index `(1 - epsilon) * (n - 1)`.
 pub fn quantile_higher(values: &[f64], q: f64) -> f64 {
