@@ -103,6 +103,9 @@ impl Env for CartPoleContinuous {
         self.state = [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc];
         let [x, _, theta, _] = self.state;
         let limit = Self::theta_threshold();
+        // The reference's comparisons, which leave a NaN state not terminated (a range's
+        // `contains` would terminate it).
+        #[allow(clippy::manual_range_contains)]
         let terminated = x < -X_THRESHOLD || x > X_THRESHOLD || theta < -limit || theta > limit;
         obs.copy_from_slice(&self.state);
         Step { reward: 1.0, terminated, truncated: self.time.tick(self.spec.max_episode_steps) }

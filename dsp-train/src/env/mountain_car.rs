@@ -106,20 +106,9 @@ impl Env for MountainCarContinuous {
             (Reference::Gymnasium1, false) => f64::from(3.0f32 * position as f32),
             _ => 3.0 * position,
         };
-        let mut velocity = velocity + velocity_change(three_p, force);
-        if velocity > MAX_SPEED {
-            velocity = MAX_SPEED;
-        }
-        if velocity < -MAX_SPEED {
-            velocity = -MAX_SPEED;
-        }
-        let mut position = position + velocity;
-        if position > MAX_POSITION {
-            position = MAX_POSITION;
-        }
-        if position < MIN_POSITION {
-            position = MIN_POSITION;
-        }
+        // `clamp` computes what the reference's two comparisons do, NaN included.
+        let mut velocity = (velocity + velocity_change(three_p, force)).clamp(-MAX_SPEED, MAX_SPEED);
+        let position = (position + velocity).clamp(MIN_POSITION, MAX_POSITION);
         if position == MIN_POSITION && velocity < 0.0 {
             velocity = 0.0;
         }

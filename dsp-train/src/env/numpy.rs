@@ -9,6 +9,8 @@
 use sha2::{Digest, Sha512};
 
 /// The random draws an environment makes, as numpy's two generator APIs provide them.
+// One per environment, made at reset: the size difference costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum EnvRng {
     /// gym 0.15.4: `RandomState` with gym's hashed seed.
@@ -271,9 +273,9 @@ impl SeedSequence {
             }
         }
         for &word in entropy.iter().skip(4) {
-            for dst in 0..4 {
+            for slot in pool.iter_mut() {
                 let h = hashmix(word);
-                pool[dst] = mix(pool[dst], h);
+                *slot = mix(*slot, h);
             }
         }
         SeedSequence { pool }
@@ -404,6 +406,10 @@ mod tests {
     //! Test vectors from the real numpy (shared/docs/seeding.md §4).
     use super::*;
 
+    /// A seed and numpy's first draws from it: three `uniform(-1, 1)`, three `random()`, three
+    /// bounded integers.
+    type DrawCase = (u64, [f64; 3], [f64; 3], [i64; 3]);
+
     #[test]
     fn gym_keys() {
         assert_eq!(gym_seed_key(0), [547_404_849, 309_914_516]);
@@ -441,7 +447,7 @@ mod tests {
 
     #[test]
     fn legacy_uniform_random_randint() {
-        let cases: [(u64, [f64; 3], [f64; 3], [i64; 3]); 4] = [
+        let cases: [DrawCase; 4] = [
             (
                 0,
                 [-0.8912798874984336, 0.9307818744846408, 0.26538189116820665],
@@ -526,7 +532,7 @@ mod tests {
             [g.pcg().next_u64(), g.pcg().next_u64(), g.pcg().next_u64()],
             [11_749_869_230_777_074_271, 4_976_686_463_289_251_617, 755_828_109_848_996_024]
         );
-        let cases: [(u64, [f64; 3], [f64; 3], [i64; 3]); 3] = [
+        let cases: [DrawCase; 3] = [
             (
                 0,
                 [0.2739233746429086, -0.4604265724722594, -0.9180529521276106],

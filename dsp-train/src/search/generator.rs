@@ -83,6 +83,9 @@ fn tanh(x: f64) -> f64 {
     2.0 * sigmoid(2.0 * x) - 1.0
 }
 
+/// Where [`Generator::cell`] stores the input, forget, cell and output gate activations.
+type GateOutputs<'a> = (&'a mut [f64], &'a mut [f64], &'a mut [f64], &'a mut [f64]);
+
 /// One step's cell values, kept for backpropagation.
 #[derive(Clone, Debug)]
 struct CellTrace {
@@ -162,14 +165,9 @@ impl Generator {
         }
     }
 
-    /// Applies the cell to pre-activations `z`, updating `c` and `h` in place.
-    fn cell(
-        &self,
-        z: &[f64],
-        c: &mut [f64],
-        h: &mut [f64],
-        gates_out: Option<(&mut [f64], &mut [f64], &mut [f64], &mut [f64])>,
-    ) {
+    /// Applies the cell to pre-activations `z`, updating `c` and `h` in place; stores the gate
+    /// activations in `gates_out` when given (for backpropagation).
+    fn cell(&self, z: &[f64], c: &mut [f64], h: &mut [f64], gates_out: Option<GateOutputs<'_>>) {
         let n = self.shape.hidden;
         let mut store = gates_out;
         for j in 0..n {
@@ -299,6 +297,8 @@ impl Generator {
         (nlp, entropy)
     }
 
+    // The loss's three weights are separate arguments so that call sites name each.
+    #[allow(clippy::too_many_arguments)]
     /// Adds to `grad` the gradient of `nll_weight * (-log p(tokens)) - entropy_weight *
     /// sum_t gamma^t H_t` with respect to the parameters.
     pub fn accumulate_gradient(
@@ -325,13 +325,13 @@ impl Generator {
             let a = usize::from(tokens[t]);
             let coeff = entropy_weight * gamma.powi(t as i32);
             // d/dz of nll_weight * (-log p_a) - coeff * H, over the tokens the prior allows.
-            for k in 0..l {
+            for (k, slot) in dz_out.iter_mut().enumerate() {
                 let p = s.probs[k];
                 let mut d = nll_weight * (p - if k == a { 1.0 } else { 0.0 });
                 if p > 0.0 {
                     d += coeff * p * (s.log_probs[k] + s.entropy);
                 }
-                dz_out[k] = d;
+                *slot = d;
             }
             // Output layer.
             for j in 0..n {

@@ -242,7 +242,7 @@ fn score_batch<S: Scorer>(
             }
         }
     }
-    distinct.sort_by(|a, b| b.1.cmp(&a.1));
+    distinct.sort_by_key(|d| std::cmp::Reverse(d.1));
     let mut threshold = Threshold { k, known: Vec::new(), hall_bar };
     let mut start = f64::NEG_INFINITY;
     for &(t, c) in &distinct {

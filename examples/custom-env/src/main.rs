@@ -93,9 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let registration = Registration::custom("SpringMass-v0", || Box::new(SpringMass::new()));
 
     // The paper's defaults, with a budget that takes seconds: this problem is small.
-    let mut config = SearchConfig::default();
-    config.budget = 20_000;
-    config.restarts = 2;
+    let mut config = SearchConfig { budget: 20_000, restarts: 2, ..SearchConfig::default() };
     config.library.ops = ["add", "sub", "mul", "div", "sin", "cos"].iter().map(|s| s.to_string()).collect();
     config.evaluation.episodes = 200;
 
