@@ -1,4 +1,4 @@
-//! dsp-train: Deep Symbolic Policy search.
+#![doc = include_str!("../README.md")]
 
 pub mod anchor;
 pub mod bench;

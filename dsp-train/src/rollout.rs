@@ -1,8 +1,9 @@
 //! Closed-loop episodes: a controller acting in an environment.
 //!
-//! Every reward dsp reports, while training and when evaluating, comes from [`run_episode`]
-//! driving a controller whose symbolic actions are computed by dsp-runtime's interpreter, the
-//! code that runs on the firmware (docs/semantics.md).
+//! Every reward dsp reports comes from an episode whose symbolic actions dsp-runtime's
+//! interpreter computed, the code that runs on the firmware (docs/semantics.md): here, one
+//! episode at a time ([`run_episode`]: held-out evaluation, rollouts), or in the search's
+//! lockstep evaluator (`search::reward`).
 
 use dsp_runtime::{Policy, Precision};
 

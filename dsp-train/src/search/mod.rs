@@ -1,6 +1,6 @@
-//! The Deep Symbolic Policy search for single-action environments: restarts of a run
-//! ([`run::run`]), the best expression kept, its constants optimized, the result evaluated on
-//! held-out seeds.
+//! The Deep Symbolic Policy search for one action dimension: restarts of a run ([`run`]), the
+//! best expression kept, its constants optimized, the result evaluated on held-out seeds. A
+//! multi-action policy runs one such search per dimension ([`anchoring`]).
 //!
 //! Parallelism lives in the current rayon pool (the binary builds one with `threads` workers);
 //! every result is independent of the number of threads.
