@@ -95,7 +95,8 @@ impl Default for SearchConfig {
             library: LibraryConfig::default(),
             prior: PriorConfig {
                 uniform_arity: true,
-                soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
+                // The reference code's form, chosen by measurement (docs/training.md).
+                soft_length: Some(SoftLength { loc: 10.0, variance: 5.0, terminal_only_when_completing: true }),
                 min_length: 4,
                 max_length: 30,
                 no_inverse_child: true,
