@@ -3,7 +3,8 @@
 //!
 //! The environment is a mass on a spring with friction, pushed by a bounded force: regulate the
 //! position to zero quickly without wasting force. `cargo run --release -p custom-env` prints the
-//! formula found, its held-out return next to a hand-tuned PD controller's, and the C code.
+//! formula found, its held-out return next to a hand-tuned PD controller's, the policy run from
+//! its bytecode, and the C code.
 
 use dsp_codegen::{COptions, FloatType, Name, PolicyFile, emit_c};
 use dsp_train::config::SearchConfig;
@@ -113,6 +114,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let pd = PolicyFile::new(Some("SpringMass-v0".into()), 2, vec![(-1.0, 1.0)], vec![pd])?;
     let stats = evaluate(&pd, &registration, 0, 200, FloatType::F64)?;
     println!("PD controller a = -3*s1 - 2*s2: {:.3} (std {:.3})", stats.mean, stats.std);
+
+    // Run it from Rust as a firmware would: bytecode, validated once, then evaluated in f32.
+    let bytes = policy.to_bytecode::<f32>()?;
+    let runtime = dsp_runtime::Policy::<f32>::decode(&bytes)?;
+    let mut action = [0.0f32];
+    let mut scratch = vec![0.0f32; runtime.stack_depth()];
+    runtime.act(&[0.5, -0.2], &mut action, &mut scratch)?;
+    println!("{} bytes of bytecode; at (x, v) = (0.5, -0.2) the force is {}", bytes.len(), action[0]);
 
     let c = emit_c(&policy, &COptions { name: Name::new("spring")?, float: FloatType::F32, single_header: true })?;
     println!("\n/* {} */\n{}", c.header_name, c.header);
