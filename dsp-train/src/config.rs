@@ -177,7 +177,7 @@ impl SearchConfig {
         }
         if env_id.contains("BipedalWalker") {
             c.restarts = 2;
-            c.budget = 20_000;
+            c.budget = 10_000;
             c.constant_optimization.episodes = 20;
             c.constant_optimization.evaluations = 400;
         }

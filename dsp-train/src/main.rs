@@ -350,12 +350,13 @@ fn search(args: SearchArgs) -> Result<(), String> {
     let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
     let spec = env::make(&env_id).map_err(|e| e.to_string())?.spec().clone();
     config.validate().map_err(|e| format!("config: {e}"))?;
+    // Everything is checked before the first file is written.
+    let anchor = load_anchor(&config.anchoring.anchor, anchor_file.as_deref(), &spec, &out)?;
+    let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     if let Some(text) = &anchor_file {
         output::write_text(&out.join(output::ANCHOR_FILE), text)?;
     }
-    let anchor = load_anchor(&config.anchoring.anchor, &spec, &out)?;
-    let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
     output::write_config(&out, &spec.qualified_id(), &config)?;
     let mut rounds = if resuming { output::read_rounds(&out)? } else { Vec::new() };
     plan.after(&rounds).map_err(|e| format!("{}: {e}", out.join(output::ROUNDS_FILE).display()))?;
@@ -519,8 +520,14 @@ fn finish(
     Ok(())
 }
 
-/// The anchor a config names: shipped for the environment, none, or the copy in `dir`.
-fn load_anchor(choice: &str, spec: &env::EnvSpec, dir: &Path) -> Result<Option<Arc<MlpAnchor>>, String> {
+/// The anchor a config names: shipped for the environment, none, or the copy in `dir` (`given`
+/// when the user's file has not been copied there yet).
+fn load_anchor(
+    choice: &str,
+    given: Option<&str>,
+    spec: &env::EnvSpec,
+    dir: &Path,
+) -> Result<Option<Arc<MlpAnchor>>, String> {
     let text = match choice {
         "none" => return Ok(None),
         "builtin" => match anchoring::builtin_anchor(&spec.qualified_id()) {
@@ -534,10 +541,13 @@ fn load_anchor(choice: &str, spec: &env::EnvSpec, dir: &Path) -> Result<Option<A
                 ));
             }
         },
-        file => {
-            let path = dir.join(file);
-            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?
-        }
+        file => match given {
+            Some(text) => text.to_string(),
+            None => {
+                let path = dir.join(file);
+                std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?
+            }
+        },
     };
     let anchor = MlpAnchor::from_json(&text).map_err(|e| format!("anchor {choice}: {e}"))?;
     Ok(Some(Arc::new(anchor)))

@@ -255,3 +255,65 @@ fn errors_are_one_line_with_a_non_zero_exit() {
     }
     assert!(!d.join("out").exists(), "a failed search left an output directory");
 }
+
+/// Multi-action: the anchoring rounds through the command line, on LunarLander. A search
+/// resumed after its first round (the second round's files removed) ends where the whole one
+/// did.
+#[cfg(feature = "box2d")]
+#[test]
+fn a_two_action_search_records_its_rounds_and_resumes_after_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiny.json");
+    std::fs::write(
+        &config,
+        r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 5},
+            "constant_optimization": {"episodes": 2, "evaluations": 10, "validation_episodes": 2}}"#,
+    )
+    .unwrap();
+    let run = |out: &Path| {
+        let o = dsp_train(&[
+            "search",
+            "--env",
+            "LunarLanderContinuous-v2",
+            "--out",
+            out.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        o
+    };
+    let whole = dir.path().join("whole");
+    let o = run(&whole);
+    assert!(stdout(&o).contains("round 2/2: a2 = "), "{}", stdout(&o));
+    let rounds: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("rounds.json")).unwrap()).unwrap();
+    assert_eq!(rounds.as_array().unwrap().len(), 2);
+    assert!(rounds[0]["policy"].as_str().unwrap().ends_with("a2 = anchor"), "{rounds}");
+    assert_eq!(rounds[0]["heldout"]["episodes"], 5);
+    for round in ["round-1-a1", "round-2-a2"] {
+        assert!(whole.join(round).join("checkpoint.bin").exists(), "{round}");
+        assert!(whole.join(round).join("hall_of_fame.csv").exists(), "{round}");
+    }
+    let policy =
+        dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(whole.join("policy.json")).unwrap()).unwrap();
+    assert_eq!(policy.actions.len(), 2);
+
+    // The same search stopped after round 1: only round 1's record and files.
+    let parts = dir.path().join("parts");
+    run(&parts);
+    std::fs::remove_dir_all(parts.join("round-2-a2")).unwrap();
+    std::fs::remove_file(parts.join("policy.json")).unwrap();
+    let mut first: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(parts.join("rounds.json")).unwrap()).unwrap();
+    first.truncate(1);
+    std::fs::write(parts.join("rounds.json"), serde_json::to_string(&first).unwrap()).unwrap();
+    let resumed = dsp_train(&["search", "--resume", parts.to_str().unwrap()]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    assert!(!stdout(&resumed).contains("round 1/2: a1"), "round 1 ran again: {}", stdout(&resumed));
+    assert_eq!(timeless(&whole.join("policy.json")), timeless(&parts.join("policy.json")));
+
+    let bad = dsp_train(&["search", "--env", "LunarLanderContinuous-v2", "--out", "unused", "--order", "1,1"]);
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("anchoring.order: dimension 1 appears twice"), "{}", stderr(&bad));
+}
