@@ -350,3 +350,36 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
 fn unknown(id: &str) -> EnvError {
     EnvError::Unknown { id: id.to_string(), known: registry().iter().map(Registration::qualified_id).collect() }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// dsp-codegen keeps its own table of the built-in interfaces (so a hand-written
+    /// policy.json can name an environment without dsp-train): every registered environment
+    /// must be in it with the same sizes and bounds.
+    #[test]
+    fn every_environment_is_in_codegens_table() {
+        for registration in registry() {
+            let id = registration.qualified_id();
+            let interface =
+                dsp_codegen::envs::lookup(&id).unwrap_or_else(|| panic!("{id} is not in dsp-codegen's table"));
+            if let Some(env) = registration.make() {
+                let spec = env.spec();
+                assert_eq!(interface.observation_size, spec.observation_size, "{id}");
+                assert_eq!(interface.action_bounds, spec.action_bounds.as_slice(), "{id}");
+            }
+        }
+    }
+
+    #[test]
+    fn ids_resolve_with_and_without_their_qualifier() {
+        for registration in registry() {
+            let found = lookup(&registration.qualified_id()).unwrap();
+            assert_eq!((found.id, found.reference), (registration.id, registration.reference));
+            let qualified = format!("{}:{}", registration.reference.name(), registration.id);
+            assert_eq!(lookup(&qualified).unwrap().id, registration.id);
+        }
+        assert!(matches!(lookup("gym-9:Pendulum-v0"), Err(EnvError::Unknown { .. })));
+    }
+}
