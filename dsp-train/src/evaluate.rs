@@ -23,6 +23,11 @@ impl std::error::Error for EvalError {}
 
 /// Checks that `policy` fits the environment: observation size and action dimensions.
 pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<(), EvalError> {
+    check_sizes(policy.observation_size, policy.action_bounds.len(), registration).map(|_| ())
+}
+
+/// The environment, if a policy reading `inputs` values and writing `actions` fits it.
+fn check_sizes(inputs: usize, actions: usize, registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
     let env = registration.make().ok_or_else(|| {
         EvalError(format!(
             "{} needs the {:?} feature",
@@ -31,17 +36,15 @@ pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<()
         ))
     })?;
     let spec = env.spec();
-    if policy.observation_size != spec.observation_size || policy.action_bounds.len() != spec.action_size() {
+    if inputs != spec.observation_size || actions != spec.action_size() {
         return Err(EvalError(format!(
-            "the policy reads {} inputs and writes {} actions; {} has {} observations and {} actions",
-            policy.observation_size,
-            policy.action_bounds.len(),
+            "the policy reads {inputs} inputs and writes {actions} actions; {} has {} observations and {} actions",
             registration.qualified_id(),
             spec.observation_size,
             spec.action_size()
         )));
     }
-    Ok(())
+    Ok(env)
 }
 
 /// The episodes of `policy` from each seed, in precision `float`.
@@ -102,24 +105,8 @@ pub fn evaluate_hybrid(
     first_seed: u64,
     episodes: usize,
 ) -> Result<ReturnStats, EvalError> {
-    let env = registration.make().ok_or_else(|| {
-        EvalError(format!(
-            "{} needs the {:?} feature",
-            registration.qualified_id(),
-            registration.feature.unwrap_or("?")
-        ))
-    })?;
+    let env = check_sizes(hybrid.observation_size, hybrid.sources.len(), registration)?;
     let spec = env.spec();
-    if hybrid.observation_size != spec.observation_size || hybrid.sources.len() != spec.action_size() {
-        return Err(EvalError(format!(
-            "the policy reads {} inputs and writes {} actions; {} has {} observations and {} actions",
-            hybrid.observation_size,
-            hybrid.sources.len(),
-            registration.qualified_id(),
-            spec.observation_size,
-            spec.action_size()
-        )));
-    }
     if let Some(anchor) = &hybrid.anchor {
         anchor.check_fits(spec).map_err(|e| EvalError(format!("anchor: {e}")))?;
     }
