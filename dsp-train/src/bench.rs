@@ -4,12 +4,13 @@
 
 use std::time::Instant;
 
+use crate::anchor::MlpAnchor;
 use crate::config::SearchConfig;
 use crate::env;
 use crate::rollout::{RuntimeController, run_episode};
 use crate::search::Search;
-use crate::search::library::Library;
-use crate::search::run::{Observer, RunState};
+use crate::search::anchoring::{Plan, builtin_anchor};
+use crate::search::run::Silent;
 
 /// What `bench` measured.
 #[derive(Clone, Debug, PartialEq)]
@@ -44,16 +45,6 @@ impl std::fmt::Display for Figures {
             self.iterations,
             100.0 * self.unique_fraction
         )
-    }
-}
-
-struct Quiet;
-
-impl Observer for Quiet {
-    fn iteration(&self, _: &RunState, _: &Library) {}
-    fn checkpoint(&self, _: &RunState) {}
-    fn should_stop(&self) -> bool {
-        false
     }
 }
 
@@ -104,15 +95,22 @@ pub fn run(env_id: &str) -> Result<Figures, String> {
     }
     let policy_rate = steps as f64 / start.elapsed().as_secs_f64();
 
-    // The search itself: 25 iterations of one restart of the default configuration.
+    // The search itself: 25 iterations of one restart of the default configuration; for a
+    // multi-action environment, of its first round, against the shipped anchor.
     let mut config = SearchConfig::for_env(env_id);
     config.restarts = 1;
     config.budget = 25 * config.batch_size;
     config.constant_optimization.enabled = false;
-    let search = Search::new(&registration.qualified_id(), config.clone()).map_err(|e| e.to_string())?;
+    let anchor = match builtin_anchor(&spec.qualified_id()) {
+        Some(text) => Some(std::sync::Arc::new(MlpAnchor::from_json(text).map_err(|e| e.to_string())?)),
+        None => None,
+    };
+    let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| e.to_string())?;
+    let search =
+        Search::round(registration, config.clone(), plan.start.clone(), plan.rounds[0]).map_err(|e| e.to_string())?;
     let mut states = search.initial_states();
     let start = Instant::now();
-    search.run(&mut states, &Quiet);
+    search.run(&mut states, &Silent);
     let seconds = start.elapsed().as_secs_f64();
     let log = &states[0].log;
     let evaluated: usize = log.iter().map(|l| l.evaluated).sum();
