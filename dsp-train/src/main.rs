@@ -399,6 +399,9 @@ fn search(args: SearchArgs) -> Result<(), String> {
         } else {
             search.initial_states()
         };
+        // A resumed round's wall time includes what it spent before the interruption: restarts run
+        // in lockstep, so each one's logged time is the round's.
+        let spent_before: f64 = states.iter().filter_map(|s| s.log.last()).map(|l| l.seconds).fold(0.0, f64::max);
         let started = Instant::now();
         let label = if n_rounds > 1 { format!("round {}/{n_rounds} a{}  ", k + 1, dim + 1) } else { String::new() };
         let progress = Progress::new(&dir, interrupted, &states, &config, &search.library, label);
@@ -450,7 +453,7 @@ fn search(args: SearchArgs) -> Result<(), String> {
                 restart,
                 policy: result.hybrid.describe(),
                 heldout: dsp_train::search::evaluation_of(&result.heldout, &config),
-                wall_seconds: (started.elapsed().as_secs_f64() * 10.0).round() / 10.0,
+                wall_seconds: ((spent_before + started.elapsed().as_secs_f64()) * 10.0).round() / 10.0,
             };
             println!(
                 "round {}/{n_rounds}: a{} = {best_expr}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
@@ -487,10 +490,12 @@ fn finish(
     pool: &rayon::ThreadPool,
     spec: &env::EnvSpec,
 ) -> Result<(), String> {
+    let started = Instant::now();
     let finished = pool.install(|| search.finish(states)).map_err(|e| e.to_string())?;
     let mut policy = finished.policy;
     if let Some(p) = policy.provenance.as_mut() {
-        let wall: f64 = rounds.iter().map(|r| r.wall_seconds).sum();
+        // Every round's search and held-out evaluation, then this constant optimization and the final one.
+        let wall: f64 = rounds.iter().map(|r| r.wall_seconds).sum::<f64>() + started.elapsed().as_secs_f64();
         p.extra.insert("wall_seconds".into(), serde_json::json!((wall * 10.0).round() / 10.0));
         if spec.action_size() > 1 {
             p.extra.insert("anchoring_rounds".into(), serde_json::to_value(rounds).map_err(|e| e.to_string())?);
@@ -737,8 +742,15 @@ fn stability(args: StabilityArgs) -> Result<(), String> {
             "raw_action": a.raw_action, "action": a.action, "saturated": a.saturated,
             "residual": a.residual,
             "uncontrolled": {"jacobian": a.uncontrolled.jacobian, "eigenvalues": eig(&a.uncontrolled), "verdict": a.uncontrolled.verdict.name()},
-            "controlled": {"jacobian": a.controlled.jacobian, "eigenvalues": eig(&a.controlled), "verdict": a.controlled.verdict.name()},
+            "controlled": {"jacobian": a.controlled.jacobian, "eigenvalues": eig(&a.controlled),
+                "verdict": if a.at_equilibrium() { Some(a.controlled.verdict.name()) } else { None }},
         });
+        if let Some(s) = &a.shifted {
+            json["shifted_equilibrium"] = serde_json::json!({
+                "state": s.state, "action": s.action,
+                "controlled": {"jacobian": s.controlled.jacobian, "eigenvalues": eig(&s.controlled), "verdict": s.controlled.verdict.name()},
+            });
+        }
         if let Some((p, path)) = &portrait {
             json["portrait"] = serde_json::json!({"file": path.display().to_string(), "criterion": p.criterion, "fraction": p.fraction()});
         }
@@ -768,11 +780,11 @@ fn stability(args: StabilityArgs) -> Result<(), String> {
     );
     if !a.at_equilibrium() {
         println!(
-            "note: under the policy this is not an equilibrium (dx/dt = {:?}); the linearization describes the flow there",
+            "note: under the policy this is not an equilibrium (dx/dt = {:?}); the linearization there describes the flow, not stability",
             a.residual
         );
     }
-    let show = |label: &str, l: &Linearization| {
+    let show = |label: &str, l: &Linearization, judged: bool| {
         let values: Vec<String> = l
             .eigenvalues
             .iter()
@@ -784,10 +796,22 @@ fn stability(args: StabilityArgs) -> Result<(), String> {
                 }
             })
             .collect();
-        println!("{label:<13} eigenvalues {}  => {}", values.join(", "), l.verdict.name());
+        let verdict = if judged { l.verdict.name() } else { "no verdict: not an equilibrium" };
+        println!("{label:<13} eigenvalues {}  => {verdict}", values.join(", "));
     };
-    show("uncontrolled", &a.uncontrolled);
-    show("with policy", &a.controlled);
+    show("uncontrolled", &a.uncontrolled, true);
+    show("with policy", &a.controlled, a.at_equilibrium());
+    match &a.shifted {
+        Some(s) => {
+            let state: Vec<String> = names.iter().zip(&s.state).map(|(n, v)| format!("{n} = {v:.6}")).collect();
+            println!("the closed loop's equilibrium nearby: {} (action {:.6})", state.join(", "), s.action);
+            show("there", &s.controlled, true);
+        }
+        None if !a.at_equilibrium() => {
+            println!("the closed loop has no equilibrium within 0.5 of it (Newton's method)")
+        }
+        None => {}
+    }
     if let Some((p, path)) = portrait {
         println!(
             "phase portrait: {:.1}% of a {}x{} grid of initial conditions {}; wrote {}",

@@ -18,8 +18,9 @@ fn examples() -> PathBuf {
 }
 
 fn policy() -> (PolicyFile, Vec<u8>) {
-    let text = std::fs::read_to_string(examples().join("policies/CartPoleContinuous-v0.json")).unwrap();
-    let policy = PolicyFile::from_json(&text).unwrap();
+    let path = examples().join("policies/CartPoleContinuous-v0.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let policy = PolicyFile::from_json(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let bytes = policy.to_bytecode::<f32>().unwrap();
     (policy, bytes)
 }

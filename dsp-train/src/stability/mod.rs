@@ -164,6 +164,67 @@ pub struct Analysis {
     pub uncontrolled: Linearization,
     /// With the policy.
     pub controlled: Linearization,
+    /// Where the policy moves the equilibrium (a constant offset in its expression, say), the
+    /// closed loop's own equilibrium nearby, found by Newton's method, and the linearization
+    /// there: that one decides stability. `None` when the nominal point is an equilibrium or
+    /// when Newton's method finds none nearby.
+    pub shifted: Option<ShiftedEquilibrium>,
+}
+
+/// The closed loop's equilibrium near the nominal one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShiftedEquilibrium {
+    pub state: Vec<f64>,
+    pub action: f64,
+    pub controlled: Linearization,
+}
+
+/// The closed loop at one state: the policy's raw value and action, dx/dt, its linearization.
+struct ClosedLoopPoint {
+    raw: f64,
+    action: f64,
+    residual: Vec<f64>,
+    linearization: Linearization,
+}
+
+fn closed_loop_at(model: &Model, expr: &Expr, (lo, hi): (f64, f64), state: &[f64]) -> ClosedLoopPoint {
+    let x: Vec<Dual> = state.iter().enumerate().map(|(i, &v)| Dual::variable(v, i)).collect();
+    let raw = eval_dual(expr.terms(), &mut 0, &model.observe(&x));
+    let action = finish_action(raw, Dual::constant(lo), Dual::constant(hi));
+    ClosedLoopPoint {
+        raw: raw.value,
+        action: action.value,
+        residual: model.derivative(&x, action).iter().map(|d| d.value).collect(),
+        linearization: linearize(model, &x, action),
+    }
+}
+
+/// Newton's method on dx/dt = 0 from the nominal equilibrium. Accepted only if it converges to
+/// a point within `RADIUS` of the start in every coordinate (further away the question is no
+/// longer the one asked) where the action is finite.
+fn shifted_equilibrium(model: &Model, expr: &Expr, bounds: (f64, f64), start: &[f64]) -> Option<ShiftedEquilibrium> {
+    const RADIUS: f64 = 0.5;
+    let n = start.len();
+    let mut x = start.to_vec();
+    for _ in 0..100 {
+        let point = closed_loop_at(model, expr, bounds, &x);
+        if point.residual.iter().all(|r| r.abs() <= 1e-12) {
+            if !point.raw.is_finite() {
+                return None;
+            }
+            return Some(ShiftedEquilibrium { state: x, action: point.action, controlled: point.linearization });
+        }
+        let j = DMatrix::from_fn(n, n, |r, c| point.linearization.jacobian[r][c]);
+        let f = nalgebra::DVector::from_column_slice(&point.residual);
+        let step = j.lu().solve(&f)?;
+        for (xi, si) in x.iter_mut().zip(step.iter()) {
+            *xi -= si;
+        }
+        if x.iter().zip(start).any(|(a, b)| !a.is_finite() || (a - b).abs() > RADIUS) {
+            return None;
+        }
+    }
+    None
 }
 
 impl Analysis {
@@ -224,27 +285,28 @@ pub fn analyze(policy: &PolicyFile, env_id: &str) -> Result<Analysis, StabilityE
     check_single_action(policy, &model)?;
     let (equilibrium, description) = model.equilibrium();
     let x: Vec<Dual> = equilibrium.iter().enumerate().map(|(i, &v)| Dual::variable(v, i)).collect();
-    let obs = model.observe(&x);
     let expr: &Expr = &policy.actions[0];
-    let raw = eval_dual(expr.terms(), &mut 0, &obs);
     let (lo, hi) = policy.action_bounds[0];
-    let action = finish_action(raw, Dual::constant(lo), Dual::constant(hi));
-    let saturated = !(raw.value.is_finite() && raw.value > lo && raw.value < hi);
-    let controlled = linearize(&model, &x, action);
+    let point = closed_loop_at(&model, expr, (lo, hi), &equilibrium);
+    let saturated = !(point.raw.is_finite() && point.raw > lo && point.raw < hi);
     let uncontrolled = linearize(&model, &x, Dual::constant(0.0));
-    let residual = model.derivative(&x, action).iter().map(|d| d.value).collect();
-    Ok(Analysis {
+    let mut analysis = Analysis {
         env: env_id.to_string(),
         model,
         equilibrium,
         equilibrium_description: description,
-        raw_action: raw.value,
-        action: action.value,
+        raw_action: point.raw,
+        action: point.action,
         saturated,
-        residual,
+        residual: point.residual,
         uncontrolled,
-        controlled,
-    })
+        controlled: point.linearization,
+        shifted: None,
+    };
+    if !analysis.at_equilibrium() {
+        analysis.shifted = shifted_equilibrium(&model, expr, (lo, hi), &analysis.equilibrium);
+    }
+    Ok(analysis)
 }
 
 /// A grid of initial conditions, simulated in the environment itself.
@@ -434,6 +496,26 @@ mod tests {
         assert!(analysis.saturated);
         assert_eq!(analysis.controlled.jacobian, analysis.uncontrolled.jacobian);
         assert!(analysis.residual[1] != 0.0);
+        // 15 sin(theta) + 3*2 = 0 has a root at theta = -0.41, but the open loop is unstable there.
+        let shifted = analysis.shifted.expect("an equilibrium within reach");
+        assert!(close(shifted.state[0], (-0.4f64).asin()), "{:?}", shifted.state);
+        assert_eq!(shifted.controlled.verdict, Verdict::Unstable);
+    }
+
+    #[test]
+    fn an_offset_moves_the_equilibrium_and_it_is_the_shifted_one_that_is_judged() {
+        // a = -8*s2 - 2*s3 - 0.5: at rest 15 sin(theta) + 3 a = -9 sin(theta) - 1.5 = 0, so
+        // sin(theta*) = -1/6, and J = [[0, 1], [-9 cos(theta*), -6]] there.
+        let analysis = analyze(&policy("Pendulum-v0", "-8*s2 - 2*s3 - 0.5"), "Pendulum-v0").unwrap();
+        assert!(!analysis.at_equilibrium());
+        let shifted = analysis.shifted.expect("Newton's method converges");
+        let theta = (-1.0f64 / 6.0).asin();
+        assert!(close(shifted.state[0], theta) && shifted.state[1].abs() < 1e-12, "{:?}", shifted.state);
+        let j = &shifted.controlled.jacobian;
+        assert!(close(j[1][0], -9.0 * theta.cos()) && close(j[1][1], -6.0), "{j:?}");
+        assert_eq!(shifted.controlled.verdict, Verdict::Stable);
+        // At the nominal point nothing is shifted.
+        assert!(analyze(&policy("Pendulum-v0", "-8*s2 - 2*s3"), "Pendulum-v0").unwrap().shifted.is_none());
     }
 
     #[test]
