@@ -90,6 +90,9 @@ fn run(cli: &Cli) -> Result<(), String> {
         Some(Emit::C) => {
             let files = emit_c(&policy, &COptions { name, float, single_header: cli.single_header })
                 .map_err(|e| format!("{shown}: {e}"))?;
+            if files.source.is_none() && cli.output.as_deref() == Some(Path::new("-")) {
+                return write_output(Path::new("-"), files.header.as_bytes());
+            }
             let (header_path, source_path) = c_paths(cli.output.as_deref(), &files.header_name, &files.source_name)?;
             write_output(&header_path, files.header.as_bytes())?;
             if let Some(source) = &files.source {

@@ -59,6 +59,14 @@ fn emits_each_kind() {
 
     let stdout = codegen(&["--emit", "rust", "-o", "-", "p.json"], d);
     assert!(String::from_utf8_lossy(&stdout.stdout).contains("pub fn policy_act(obs: &[f32; 4]) -> [f32; 1]"));
+    let stdout = codegen(&["--emit", "c", "--single-header", "-o", "-", "p.json"], d);
+    assert!(
+        String::from_utf8_lossy(&stdout.stdout)
+            .contains("static inline void policy_act(const float obs[4], float act[1])")
+    );
+    // A .h and .c pair cannot both go to stdout.
+    let both = codegen(&["--emit", "c", "-o", "-", "p.json"], d);
+    assert!(!both.status.success() && stderr(&both).contains("give a path, or --single-header"), "{}", stderr(&both));
 }
 
 #[test]
