@@ -766,7 +766,7 @@ fn stability(args: StabilityArgs) -> Result<(), String> {
         a.action,
         if a.saturated && !a.raw_action.is_finite() {
             format!(
-                " (raw {}: not finite, so the action is 0 (docs/semantics.md), constant nearby: the policy gives no feedback to first order)",
+                " (raw {}: not finite, so the action is 0 (docs/semantics.md); the expression has no derivative here, so the linearization is the open loop's and says nothing about the policy's feedback nearby)",
                 a.raw_action
             )
         } else if a.saturated {
