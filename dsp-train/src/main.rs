@@ -455,15 +455,22 @@ fn search(args: SearchArgs) -> Result<(), String> {
                 heldout: dsp_train::search::evaluation_of(&result.heldout, &config),
                 wall_seconds: ((spent_before + started.elapsed().as_secs_f64()) * 10.0).round() / 10.0,
             };
-            println!(
-                "round {}/{n_rounds}: a{} = {best_expr}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
-                k + 1,
-                dim + 1,
-                best.reward,
-                result.heldout.mean,
-                result.heldout.std,
-                record.policy
-            );
+            if n_rounds > 1 {
+                println!(
+                    "round {}/{n_rounds}: a{} = {best_expr}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
+                    k + 1,
+                    dim + 1,
+                    best.reward,
+                    result.heldout.mean,
+                    result.heldout.std,
+                    record.policy
+                );
+            } else {
+                println!(
+                    "found a1 = {best_expr}  train {:.3}  held-out {:.3} (std {:.3})",
+                    best.reward, result.heldout.mean, result.heldout.std
+                );
+            }
             rounds.push(record);
             output::write_rounds(&out, &rounds)?;
         }
