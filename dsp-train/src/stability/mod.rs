@@ -179,24 +179,31 @@ pub struct ShiftedEquilibrium {
     pub controlled: Linearization,
 }
 
-/// The closed loop at one state: the policy's raw value and action, dx/dt, its linearization.
+/// The closed loop at one state: the policy's raw value and action, dx/dt and its Jacobian,
+/// all from one evaluation on dual numbers.
 struct ClosedLoopPoint {
     raw: f64,
     action: f64,
     residual: Vec<f64>,
-    linearization: Linearization,
+    jacobian: Vec<Vec<f64>>,
 }
 
 fn closed_loop_at(model: &Model, expr: &Expr, (lo, hi): (f64, f64), state: &[f64]) -> ClosedLoopPoint {
     let x: Vec<Dual> = state.iter().enumerate().map(|(i, &v)| Dual::variable(v, i)).collect();
     let raw = eval_dual(expr.terms(), &mut 0, &model.observe(&x));
     let action = finish_action(raw, Dual::constant(lo), Dual::constant(hi));
+    let f = model.derivative(&x, action);
     ClosedLoopPoint {
         raw: raw.value,
         action: action.value,
-        residual: model.derivative(&x, action).iter().map(|d| d.value).collect(),
-        linearization: linearize(model, &x, action),
+        residual: f.iter().map(|d| d.value).collect(),
+        jacobian: jacobian(&f, x.len()),
     }
+}
+
+/// The derivatives of `f` with respect to the first `n` dual variables, row by row.
+fn jacobian(f: &[Dual], n: usize) -> Vec<Vec<f64>> {
+    f.iter().map(|d| d.grad[..n].to_vec()).collect()
 }
 
 /// Newton's method on dx/dt = 0 from the nominal equilibrium. Accepted only if it converges to
@@ -212,9 +219,10 @@ fn shifted_equilibrium(model: &Model, expr: &Expr, bounds: (f64, f64), start: &[
             if !point.raw.is_finite() {
                 return None;
             }
-            return Some(ShiftedEquilibrium { state: x, action: point.action, controlled: point.linearization });
+            let controlled = Linearization::of(point.jacobian);
+            return Some(ShiftedEquilibrium { state: x, action: point.action, controlled });
         }
-        let j = DMatrix::from_fn(n, n, |r, c| point.linearization.jacobian[r][c]);
+        let j = DMatrix::from_fn(n, n, |r, c| point.jacobian[r][c]);
         let f = nalgebra::DVector::from_column_slice(&point.residual);
         let step = j.lu().solve(&f)?;
         for (xi, si) in x.iter_mut().zip(step.iter()) {
@@ -235,16 +243,17 @@ impl Analysis {
     }
 }
 
-fn linearize(model: &Model, x: &[Dual], a: Dual) -> Linearization {
-    let f = model.derivative(x, a);
-    let n = x.len();
-    let jacobian: Vec<Vec<f64>> = f.iter().map(|fi| fi.grad[..n].to_vec()).collect();
-    let m = DMatrix::from_fn(n, n, |i, j| jacobian[i][j]);
-    let mut eigenvalues: Vec<Eigenvalue> =
-        m.complex_eigenvalues().iter().map(|c| Eigenvalue { re: c.re, im: c.im }).collect();
-    eigenvalues.sort_by(|a, b| b.re.total_cmp(&a.re).then(b.im.total_cmp(&a.im)));
-    let verdict = Verdict::of(&eigenvalues);
-    Linearization { jacobian, eigenvalues, verdict }
+impl Linearization {
+    /// The eigenvalues of a square Jacobian and their verdict.
+    fn of(jacobian: Vec<Vec<f64>>) -> Linearization {
+        let n = jacobian.len();
+        let m = DMatrix::from_fn(n, n, |i, j| jacobian[i][j]);
+        let mut eigenvalues: Vec<Eigenvalue> =
+            m.complex_eigenvalues().iter().map(|c| Eigenvalue { re: c.re, im: c.im }).collect();
+        eigenvalues.sort_by(|a, b| b.re.total_cmp(&a.re).then(b.im.total_cmp(&a.im)));
+        let verdict = Verdict::of(&eigenvalues);
+        Linearization { jacobian, eigenvalues, verdict }
+    }
 }
 
 /// The expression's value on dual numbers, through the runtime's op table.
@@ -289,7 +298,7 @@ pub fn analyze(policy: &PolicyFile, env_id: &str) -> Result<Analysis, StabilityE
     let (lo, hi) = policy.action_bounds[0];
     let point = closed_loop_at(&model, expr, (lo, hi), &equilibrium);
     let saturated = !(point.raw.is_finite() && point.raw > lo && point.raw < hi);
-    let uncontrolled = linearize(&model, &x, Dual::constant(0.0));
+    let uncontrolled = Linearization::of(jacobian(&model.derivative(&x, Dual::constant(0.0)), x.len()));
     let mut analysis = Analysis {
         env: env_id.to_string(),
         model,
@@ -300,7 +309,7 @@ pub fn analyze(policy: &PolicyFile, env_id: &str) -> Result<Analysis, StabilityE
         saturated,
         residual: point.residual,
         uncontrolled,
-        controlled: point.linearization,
+        controlled: Linearization::of(point.jacobian),
         shifted: None,
     };
     if !analysis.at_equilibrium() {
