@@ -52,6 +52,8 @@ pub enum ExprError {
     NonFiniteConst { position: usize },
     /// An input index beyond 255.
     TooManyInputs,
+    /// A term below more than [`MAX_DEPTH`] operators.
+    TooDeep { position: usize },
 }
 
 impl std::fmt::Display for ExprError {
@@ -62,6 +64,9 @@ impl std::fmt::Display for ExprError {
                 write!(f, "token {position}: constants must be finite")
             }
             ExprError::TooManyInputs => write!(f, "more than 255 inputs"),
+            ExprError::TooDeep { position } => {
+                write!(f, "token {position}: nested deeper than {MAX_DEPTH} operators")
+            }
         }
     }
 }
@@ -80,6 +85,9 @@ impl Expr {
         let mut pool = ConstPool::default();
         let tokens = tokens_with(&terms, &mut pool);
         check_program(&tokens, n_inputs, pool.values().len()).map_err(ExprError::Program)?;
+        if let Some(position) = too_deep(&terms) {
+            return Err(ExprError::TooDeep { position });
+        }
         Ok(Expr { terms, n_inputs })
     }
 
@@ -133,6 +141,36 @@ pub fn is_transcendental(op: Op) -> bool {
         Op::Sin | Op::Cos | Op::Exp | Op::Log | Op::Tanh => true,
         Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Neg | Op::Abs | Op::Square | Op::Sqrt => false,
     }
+}
+
+/// The most operators a term of an expression may lie below. The printer, the emitters and the
+/// infix parser walk expressions recursively: this bound keeps their stack use small (well
+/// within a 1 MiB thread stack), and since printing an operator opens at most two levels of
+/// nesting (a unary minus and a parenthesis), every expression prints as text that
+/// [`crate::infix::parse`] reads back ([`crate::infix::MAX_NESTING`] is twice this).
+pub const MAX_DEPTH: usize = 512;
+
+/// The first term of a valid prefix program that lies below more than [`MAX_DEPTH`]
+/// operators, if any; counted without recursion.
+fn too_deep(terms: &[Term]) -> Option<usize> {
+    // Operands still owed by each open operator, innermost last.
+    let mut open: Vec<u8> = Vec::new();
+    for (position, term) in terms.iter().enumerate() {
+        if open.len() > MAX_DEPTH {
+            return Some(position);
+        }
+        if let Some(owed) = open.last_mut() {
+            *owed -= 1;
+        }
+        match term {
+            Term::Op(op) => open.push(op.arity()),
+            Term::Input(_) | Term::Const(_) => {}
+        }
+        while open.last() == Some(&0) {
+            open.pop();
+        }
+    }
+    None
 }
 
 fn tokens_with(terms: &[Term], pool: &mut ConstPool) -> Vec<Token> {

@@ -39,10 +39,20 @@ enum Node {
     Apply(Op, Vec<Node>),
 }
 
+/// The deepest nesting of parentheses, calls and unary minus that [`parse`] reads: twice
+/// [`crate::expr::MAX_DEPTH`], so that whatever an expression prints as reads back. The parser
+/// recurses once per level, so the bound is what keeps hostile text from overflowing the
+/// thread's stack; it is checked as the parser descends, before the next level.
+pub const MAX_NESTING: usize = 2 * crate::expr::MAX_DEPTH;
+
 /// Parses infix text into an expression over `n_inputs` inputs.
+///
+/// Text longer than a program may be ([`dsp_runtime::MAX_PROGRAM_TOKENS`] terms) or nested
+/// deeper than [`MAX_NESTING`] is an error at the position where the limit is passed, found
+/// while parsing, before the rest of the text is read.
 pub fn parse(text: &str, n_inputs: usize) -> Result<Expr, InfixError> {
     let chars: Vec<char> = text.chars().collect();
-    let mut parser = Parser { chars: &chars, at: 0, n_inputs };
+    let mut parser = Parser { chars: &chars, at: 0, n_inputs, depth: 0, terms: 0 };
     parser.skip_space();
     if parser.at == chars.len() {
         return Err(parser.error("empty expression"));
@@ -73,11 +83,42 @@ struct Parser<'c> {
     chars: &'c [char],
     at: usize,
     n_inputs: usize,
+    /// Levels of nesting open at `at`.
+    depth: usize,
+    /// Terms made so far (each leaf and each operator is one prefix term).
+    terms: usize,
 }
 
 impl Parser<'_> {
     fn error(&self, message: &str) -> InfixError {
         InfixError { position: self.at, message: message.to_string() }
+    }
+
+    /// Opens a level of nesting; [`Parser::leave`] closes it.
+    fn enter(&mut self) -> Result<(), InfixError> {
+        if self.depth == MAX_NESTING {
+            return Err(
+                self.error(&format!("nested deeper than {MAX_NESTING} levels (parentheses, calls and unary minus)"))
+            );
+        }
+        self.depth += 1;
+        Ok(())
+    }
+
+    fn leave(&mut self) {
+        self.depth -= 1;
+    }
+
+    /// Counts one more term of the expression, made at `position`.
+    fn term(&mut self, position: usize, node: Node) -> Result<Node, InfixError> {
+        self.terms += 1;
+        if self.terms > dsp_runtime::MAX_PROGRAM_TOKENS {
+            return Err(InfixError {
+                position,
+                message: format!("more than {} terms, the most a program has", dsp_runtime::MAX_PROGRAM_TOKENS),
+            });
+        }
+        Ok(node)
     }
 
     fn peek(&self) -> Option<char> {
@@ -106,9 +147,10 @@ impl Parser<'_> {
             else {
                 return Ok(left);
             };
+            let position = self.at;
             self.at += 1;
             let right = next(self)?;
-            left = Node::Apply(op, vec![left, right]);
+            left = self.term(position, Node::Apply(op, vec![left, right]))?;
         }
     }
 
@@ -123,16 +165,22 @@ impl Parser<'_> {
     fn unary(&mut self) -> Result<Node, InfixError> {
         self.skip_space();
         if self.peek() == Some('-') {
+            let position = self.at;
             self.at += 1;
             self.skip_space();
             if self.peek().is_some_and(|c| c.is_ascii_digit() || c == '.') {
                 let Node::Leaf(Term::Const(value)) = self.number()? else {
                     return Err(self.error("expected a number"));
                 };
+                // number() counted the literal already.
                 return Ok(Node::Leaf(Term::Const(-value)));
             }
-            let operand = self.unary()?;
-            return Ok(Node::Apply(Op::Neg, vec![operand]));
+            self.at = position;
+            self.enter()?;
+            self.at += 1;
+            let operand = self.unary();
+            self.leave();
+            return self.term(position, Node::Apply(Op::Neg, vec![operand?]));
         }
         self.atom()
     }
@@ -142,8 +190,11 @@ impl Parser<'_> {
         match self.peek() {
             None => Err(self.error("expression ends where an operand was expected")),
             Some('(') => {
+                self.enter()?;
                 self.at += 1;
-                let inner = self.sum()?;
+                let inner = self.sum();
+                self.leave();
+                let inner = inner?;
                 self.expect(')')?;
                 Ok(inner)
             }
@@ -192,7 +243,7 @@ impl Parser<'_> {
         }
         let text: String = self.chars[start..self.at].iter().collect();
         match text.parse::<f64>() {
-            Ok(value) if value.is_finite() => Ok(Node::Leaf(Term::Const(value))),
+            Ok(value) if value.is_finite() => self.term(start, Node::Leaf(Term::Const(value))),
             Ok(_) => Err(InfixError { position: start, message: format!("{text} is not a finite number") }),
             Err(_) => Err(InfixError { position: start, message: format!("{text:?} is not a number") }),
         }
@@ -215,7 +266,7 @@ impl Parser<'_> {
                     message: format!("{name}: the observation has {} values", self.n_inputs),
                 });
             }
-            return Ok(Node::Leaf(Term::Input((k - 1) as u8)));
+            return self.term(start, Node::Leaf(Term::Input((k - 1) as u8)));
         }
         // Every op can be called by name (`add(s1, s2)`, `neg(s1)`), not only the functions.
         let op = Op::from_name(&name)
@@ -224,14 +275,23 @@ impl Parser<'_> {
         if self.peek() != Some('(') {
             return Err(self.error(&format!("expected '(' after {name}")));
         }
+        self.enter()?;
         self.at += 1;
+        let args = self.arguments(op);
+        self.leave();
+        let args = args?;
+        self.expect(')')?;
+        self.term(start, Node::Apply(op, args))
+    }
+
+    /// The arguments of a call to `op`, after its opening parenthesis.
+    fn arguments(&mut self, op: Op) -> Result<Vec<Node>, InfixError> {
         let mut args = vec![self.sum()?];
         for _ in 1..op.arity() {
             self.expect(',')?;
             args.push(self.sum()?);
         }
-        self.expect(')')?;
-        Ok(Node::Apply(op, args))
+        Ok(args)
     }
 }
 

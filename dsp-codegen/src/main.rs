@@ -49,15 +49,11 @@ enum Float {
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() => {
-            let _ = e.print();
-            return ExitCode::SUCCESS;
-        }
+        // --help and --version go to stdout with status 0; usage errors print clap's whole
+        // message (which argument, the usage line) and exit with 2.
         Err(e) => {
-            let text = e.to_string();
-            let first = text.lines().next().unwrap_or("invalid arguments");
-            eprintln!("dsp-codegen: {} (see --help)", first.trim_start_matches("error: "));
-            return ExitCode::from(2);
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
     match run(&cli) {
@@ -140,21 +136,11 @@ fn c_paths(output: Option<&Path>, header: &str, source: &str) -> Result<(PathBuf
     }
 }
 
-/// Writes `bytes` to `path` atomically (a temporary file in the same directory, then a rename),
-/// or to stdout for `-`.
+/// Writes `bytes` to `path` atomically ([`dsp_cli::write_atomically`]), or to stdout for `-`.
 fn write_output(path: &Path, bytes: &[u8]) -> Result<(), String> {
     if path == Path::new("-") {
         let mut out = std::io::stdout().lock();
         return out.write_all(bytes).and_then(|()| out.flush()).map_err(|e| format!("stdout: {e}"));
     }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let fail = |e: std::io::Error| format!("{}: {e}", path.display());
-    let mut file = tempfile::NamedTempFile::new_in(dir).map_err(fail)?;
-    file.write_all(bytes).map_err(fail)?;
-    file.as_file().sync_all().map_err(fail)?;
-    file.persist(path).map_err(|e| fail(e.error))?;
-    Ok(())
+    dsp_cli::write_atomically(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
 }

@@ -86,11 +86,6 @@ fn errors_are_one_line_and_fail() {
     let d = dir.path();
     std::fs::write(d.join("bad.json"), "{\"env\": \"Pendulum-v0\", \"actions\": [{\"infix\": \"s1 +\"}]}").unwrap();
     let cases: &[(&[&str], &str)] = &[
-        (
-            &["--emit", "c", "--frobnicate", "p.json"],
-            "dsp-codegen: unexpected argument '--frobnicate' found (see --help)\n",
-        ),
-        (&["--emit", "java", "p.json"], "dsp-codegen: invalid value 'java' for '--emit <EMIT>' (see --help)\n"),
         (&["--emit", "c", "missing.json"], "dsp-codegen: missing.json: No such file or directory (os error 2)\n"),
         (
             &["--emit", "c", "bad.json"],
@@ -101,7 +96,6 @@ fn errors_are_one_line_and_fail() {
             "dsp-codegen: --name: \"9lives\" is not a valid name: use letters, digits and '_', not starting with a digit\n",
         ),
         (&["--emit", "c", "-o", "no/such/dir/x", "p.json"], ""),
-        (&["p.json"], "dsp-codegen: the following required arguments were not provided: (see --help)\n"),
     ];
     for (args, message) in cases {
         let out = codegen(args, d);
@@ -114,4 +108,105 @@ fn errors_are_one_line_and_fail() {
     }
     // Nothing half-written is left behind.
     assert_eq!(files_in(d), ["bad.json", "p.json"]);
+}
+
+/// Usage errors print clap's whole message, which names the argument, and exit with 2.
+#[test]
+fn usage_errors_name_the_argument_and_exit_2() {
+    let dir = policy_dir();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--emit", "c", "--frobnicate", "p.json"], "unexpected argument '--frobnicate' found"),
+        (&["--emit", "java", "p.json"], "invalid value 'java' for '--emit <EMIT>'"),
+        (&["p.json"], "the following required arguments were not provided:\n  --emit <EMIT>"),
+    ];
+    for (args, message) in cases {
+        let out = codegen(args, dir.path());
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = stderr(&out);
+        assert!(err.contains(message), "{args:?}: {err}");
+        assert!(err.contains("For more information, try '--help'."), "{args:?}: {err}");
+    }
+}
+
+/// The hostile corpus (tests/hostile) through the real binary on a 1 MiB stack: an error line
+/// naming the file, or a report, never an abort.
+#[cfg(unix)]
+#[test]
+fn hostile_inputs_get_an_error_not_a_crash() {
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/hostile/policy-json");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&corpus).unwrap() {
+        let path = entry.unwrap().path();
+        for mode in ["--report", "--emit c --single-header -o -", "--emit rust -o -"] {
+            let command = format!("ulimit -s 1024 && exec \"$0\" {mode} \"$1\"");
+            let out = Command::new("sh")
+                .args(["-c", &command, env!("CARGO_BIN_EXE_dsp-codegen"), path.to_str().unwrap()])
+                .output()
+                .unwrap();
+            let err = stderr(&out);
+            match out.status.code() {
+                Some(0) => {}
+                Some(1) => {
+                    assert_eq!(err.lines().count(), 1, "{}: {err}", path.display());
+                    assert!(err.contains(path.file_name().unwrap().to_str().unwrap()), "{}: {err}", path.display());
+                    assert!(err.len() < 400, "{}: an error line of {} bytes", path.display(), err.len());
+                }
+                other => panic!("{} {mode}: exit {other:?} (a signal): {err}", path.display()),
+            }
+        }
+        seen += 1;
+    }
+    assert!(seen >= 10, "the corpus has {seen} files");
+}
+
+#[test]
+fn deep_and_long_infix_is_refused_where_the_limit_is_passed() {
+    let dir = policy_dir();
+    let d = dir.path();
+    let cases = [
+        (
+            "parens.json",
+            format!("{}s1{}", "(".repeat(13_000), ")".repeat(13_000)),
+            "at character 1024: nested deeper than 1024 levels",
+        ),
+        ("minus.json", format!("{}s1", "-".repeat(50_000)), "at character 1024: nested deeper than 1024 levels"),
+        ("sum.json", vec!["s1"; 100_000].join(" + "), "more than 4096 terms, the most a program has"),
+    ];
+    for (name, infix, message) in cases {
+        let policy =
+            serde_json::json!({"observation_size": 1, "action_bounds": [[-1, 1]], "actions": [{"infix": infix}]});
+        std::fs::write(d.join(name), policy.to_string()).unwrap();
+        let out = codegen(&["--report", name], d);
+        assert_eq!(out.status.code(), Some(1), "{name}: {}", stderr(&out));
+        assert!(stderr(&out).contains(message), "{name}: {}", stderr(&out));
+    }
+}
+
+/// Output files get the umask's mode like any other new file (not a temporary file's 0600),
+/// keep their mode when rewritten, and a symbolic link is written through.
+#[cfg(unix)]
+#[test]
+fn outputs_follow_the_umask_and_write_through_links() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = policy_dir();
+    let d = dir.path();
+    let out = Command::new("sh")
+        .args([
+            "-c",
+            "umask 022 && exec \"$0\" --emit bytecode -o fresh.dspb p.json",
+            env!("CARGO_BIN_EXE_dsp-codegen"),
+        ])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(std::fs::metadata(d.join("fresh.dspb")).unwrap().permissions().mode() & 0o777, 0o644);
+
+    std::fs::create_dir(d.join("firmware")).unwrap();
+    std::fs::write(d.join("firmware/policy.h"), "old").unwrap();
+    std::os::unix::fs::symlink("firmware/policy.h", d.join("linked.h")).unwrap();
+    let out = codegen(&["--emit", "c", "--single-header", "-o", "linked.h", "p.json"], d);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(std::fs::symlink_metadata(d.join("linked.h")).unwrap().file_type().is_symlink());
+    assert!(std::fs::read_to_string(d.join("firmware/policy.h")).unwrap().contains("policy_act"));
 }
