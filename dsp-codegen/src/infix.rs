@@ -244,8 +244,8 @@ impl Parser<'_> {
         let text: String = self.chars[start..self.at].iter().collect();
         match text.parse::<f64>() {
             Ok(value) if value.is_finite() => self.term(start, Node::Leaf(Term::Const(value))),
-            Ok(_) => Err(InfixError { position: start, message: format!("{text} is not a finite number") }),
-            Err(_) => Err(InfixError { position: start, message: format!("{text:?} is not a number") }),
+            Ok(_) => Err(InfixError { position: start, message: format!("{} is not a finite number", shown(&text)) }),
+            Err(_) => Err(InfixError { position: start, message: format!("{:?} is not a number", shown(&text)) }),
         }
     }
 
@@ -258,19 +258,22 @@ impl Parser<'_> {
         if let Some(index) = name.strip_prefix('s').filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit())) {
             let k: usize = index.parse().unwrap_or(0);
             if k == 0 || index.starts_with('0') {
-                return Err(InfixError { position: start, message: format!("{name}: inputs are s1, s2, ...") });
+                return Err(InfixError {
+                    position: start,
+                    message: format!("{}: inputs are s1, s2, ...", shown(&name)),
+                });
             }
             if k > self.n_inputs {
                 return Err(InfixError {
                     position: start,
-                    message: format!("{name}: the observation has {} values", self.n_inputs),
+                    message: format!("{}: the observation has {} values", shown(&name), self.n_inputs),
                 });
             }
             return self.term(start, Node::Leaf(Term::Input((k - 1) as u8)));
         }
         // Every op can be called by name (`add(s1, s2)`, `neg(s1)`), not only the functions.
         let op = Op::from_name(&name)
-            .ok_or_else(|| InfixError { position: start, message: format!("unknown function {name:?}") })?;
+            .ok_or_else(|| InfixError { position: start, message: format!("unknown function {:?}", shown(&name)) })?;
         self.skip_space();
         if self.peek() != Some('(') {
             return Err(self.error(&format!("expected '(' after {name}")));
@@ -292,6 +295,15 @@ impl Parser<'_> {
             args.push(self.sum()?);
         }
         Ok(args)
+    }
+}
+
+/// A number or name from the text as an error message shows it: cut after 40 characters, so
+/// that a 400-digit literal does not become a 400-character message.
+fn shown(text: &str) -> String {
+    match text.char_indices().nth(40) {
+        Some((cut, _)) => format!("{}... ({} characters)", &text[..cut], text.chars().count()),
+        None => text.to_string(),
     }
 }
 

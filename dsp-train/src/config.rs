@@ -6,7 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::env::EnvSpec;
 use crate::search::anchoring::AnchoringConfig;
+use crate::search::library::Library;
 use crate::search::prior::{PriorConfig, SoftLength};
 
 /// Everything that determines a search, given the environment.
@@ -188,6 +190,11 @@ impl SearchConfig {
     pub fn merge_json(&self, text: &str) -> Result<SearchConfig, ConfigError> {
         let mut base = serde_json::to_value(self).map_err(|e| bad(".", e.to_string()))?;
         let patch: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(".", e.to_string()))?;
+        // serde reads a struct from an array too, by position: `[7, 1, 2000]` would set the
+        // seed, restarts and budget. A config names its fields.
+        if !patch.is_object() {
+            return Err(bad(".", format!("a config is a JSON object of named fields, not {}", json_kind(&patch))));
+        }
         merge(&mut base, patch, "")?;
         let de = base;
         let config: SearchConfig = serde_path_to_error::deserialize(de).map_err(|e| {
@@ -197,13 +204,39 @@ impl SearchConfig {
         Ok(config)
     }
 
-    /// Checks every value's range.
+    /// Checks every value's range, the library's tokens, and that no seed range wraps
+    /// around or overlaps another.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.restarts == 0 {
-            return Err(bad("restarts", "must be at least 1"));
+        // Counts come from files and flags; beyond these limits a search would not end in any
+        // reasonable time, and its buffers would exhaust memory before it started.
+        let limits: [(&str, usize, usize, usize); 10] = [
+            ("restarts", self.restarts, 1, LIMITS.restarts),
+            ("batch_size", self.batch_size, 2, LIMITS.batch_size),
+            ("budget", self.budget, 1, LIMITS.budget),
+            ("train_episodes", self.train_episodes, 1, LIMITS.episodes),
+            ("evaluation.episodes", self.evaluation.episodes, 1, LIMITS.episodes),
+            ("constant_optimization.episodes", self.constant_optimization.episodes, 0, LIMITS.episodes),
+            ("constant_optimization.evaluations", self.constant_optimization.evaluations, 0, LIMITS.evaluations),
+            (
+                "constant_optimization.validation_episodes",
+                self.constant_optimization.validation_episodes,
+                0,
+                LIMITS.episodes,
+            ),
+            ("hall_of_fame", self.hall_of_fame, 1, LIMITS.hall_of_fame),
+            ("checkpoint_every", self.checkpoint_every, 1, usize::MAX),
+        ];
+        for (path, value, min, max) in limits {
+            if value < min || value > max {
+                return Err(bad(path, format!("{value}: must be {min} to {max}")));
+            }
         }
-        if self.batch_size < 2 {
-            return Err(bad("batch_size", "must be at least 2"));
+        if self.library.constants.len() > LIMITS.constants {
+            return Err(bad("library.constants", format!("at most {} constants", LIMITS.constants)));
+        }
+        Library::new(&self.library.ops, &self.library.constants, 1).map_err(|e| bad("library", e.to_string()))?;
+        if self.seed.checked_add(self.restarts as u64 - 1).is_none() {
+            return Err(bad("seed", format!("{}: restart k uses seed + k, which passes 2^64 - 1", self.seed)));
         }
         if self.budget < self.batch_size {
             return Err(bad("budget", format!("{} is less than one batch ({})", self.budget, self.batch_size)));
@@ -223,21 +256,16 @@ impl SearchConfig {
         if self.hidden == 0 || self.hidden > 1024 {
             return Err(bad("hidden", "must be 1 to 1024"));
         }
-        if self.train_episodes == 0 {
-            return Err(bad("train_episodes", "must be at least 1"));
-        }
-        if self.evaluation.episodes == 0 {
-            return Err(bad("evaluation.episodes", "must be at least 1"));
-        }
         let train =
-            self.train_seed..self.train_seed + self.train_episodes.max(self.constant_optimization.episodes) as u64;
-        let eval = self.evaluation.first_seed..self.evaluation.first_seed + self.evaluation.episodes as u64;
+            seed_range("train_seed", self.train_seed, self.train_episodes.max(self.constant_optimization.episodes))?;
+        let eval = seed_range("evaluation.first_seed", self.evaluation.first_seed, self.evaluation.episodes)?;
         if train.start < eval.end && eval.start < train.end {
             return Err(bad("train_seed", format!("training seeds {train:?} overlap the evaluation seeds {eval:?}")));
         }
         let co = &self.constant_optimization;
         if co.enabled {
-            let validation = co.validation_seed..co.validation_seed + co.validation_episodes as u64;
+            let validation =
+                seed_range("constant_optimization.validation_seed", co.validation_seed, co.validation_episodes)?;
             if validation.start < eval.end && eval.start < validation.end
                 || validation.start < train.end && train.start < validation.end
             {
@@ -272,12 +300,14 @@ impl SearchConfig {
         {
             return Err(bad("constant_optimization", "episodes and evaluations must be at least 1"));
         }
-        if self.hall_of_fame == 0 {
-            return Err(bad("hall_of_fame", "must be at least 1"));
-        }
-        if self.checkpoint_every == 0 {
-            return Err(bad("checkpoint_every", "must be at least 1"));
-        }
+        Ok(())
+    }
+
+    /// [`SearchConfig::validate`], and the library with the environment's inputs.
+    pub fn validate_for(&self, spec: &EnvSpec) -> Result<(), ConfigError> {
+        self.validate()?;
+        Library::new(&self.library.ops, &self.library.constants, spec.observation_size)
+            .map_err(|e| bad("library", e.to_string()))?;
         Ok(())
     }
 
@@ -289,6 +319,48 @@ impl SearchConfig {
     /// Iterations per run.
     pub fn iterations(&self) -> usize {
         self.budget / self.batch_size
+    }
+}
+
+/// The largest counts a configuration may give.
+pub struct Limits {
+    pub restarts: usize,
+    pub batch_size: usize,
+    pub budget: usize,
+    /// Episodes of any kind: training, evaluation, validation.
+    pub episodes: usize,
+    pub evaluations: usize,
+    pub hall_of_fame: usize,
+    pub constants: usize,
+}
+
+/// The limits [`SearchConfig::validate`] enforces.
+pub const LIMITS: Limits = Limits {
+    restarts: 1024,
+    batch_size: 1_000_000,
+    budget: 1_000_000_000_000,
+    episodes: 10_000_000,
+    evaluations: 100_000_000,
+    hall_of_fame: 100_000,
+    constants: 64,
+};
+
+/// The seeds `first..first + count`, or an error at `path` if they pass 2^64 - 1.
+pub fn seed_range(path: &str, first: u64, count: usize) -> Result<std::ops::Range<u64>, ConfigError> {
+    match first.checked_add(count as u64) {
+        Some(end) => Ok(first..end),
+        None => Err(bad(path, format!("{first}: {count} seeds from here pass 2^64 - 1"))),
+    }
+}
+
+fn json_kind(value: &serde_json::Value) -> &'static str {
+    match value {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
     }
 }
 

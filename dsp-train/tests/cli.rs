@@ -29,17 +29,12 @@ fn tiny_config(dir: &Path) -> PathBuf {
 fn search(dir: &Path, out: &str, extra: &[&str]) -> Output {
     let config = tiny_config(dir);
     let out = dir.join(out);
-    let mut args = vec![
-        "search",
-        "--env",
-        "Pendulum-v0",
-        "--out",
-        out.to_str().unwrap(),
-        "--config",
-        config.to_str().unwrap(),
-        "--seed",
-        "3",
-    ];
+    let mut args =
+        vec!["search", "--env", "Pendulum-v0", "--out", out.to_str().unwrap(), "--config", config.to_str().unwrap()];
+    // Seed 3 unless the test gives its own.
+    if !extra.contains(&"--seed") {
+        args.extend_from_slice(&["--seed", "3"]);
+    }
     args.extend_from_slice(extra);
     dsp_train(&args)
 }
@@ -156,7 +151,8 @@ fn ctrl_c_keeps_the_best_policy_so_far_and_a_checkpoint() {
     let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(status.success());
     let output = child.wait_with_output().unwrap();
-    assert!(output.status.success(), "{}", stderr(&output));
+    // Not a success: `search && dsp-codegen ...` must not go on with a partial policy.
+    assert_eq!(output.status.code(), Some(130), "{}", stderr(&output));
     let text = std::fs::read_to_string(out.join("policy.json")).unwrap();
     assert!(text.contains("\"interrupted\": true"), "{text}");
     assert!(dsp_codegen::PolicyFile::from_json(&text).is_ok());
@@ -224,8 +220,6 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             "bad_type.json: prior.max_length: invalid type: string \"long\"",
         ),
         (vec!["search", "--env", "Pendulum-v0", "--out", &blocked], "file/sub"),
-        (vec!["search", "--env", "Pendulum-v0"], "required"),
-        (vec!["search", "--frobnicate"], "dsp-train: unexpected argument '--frobnicate' found (see --help)"),
         (
             vec!["eval", &cartpole, "--env", "Pendulum-v0"],
             "the policy reads 4 inputs and writes 1 actions; Pendulum-v0 has 3 observations and 1 actions",
@@ -316,4 +310,301 @@ fn a_two_action_search_records_its_rounds_and_resumes_after_one() {
     let bad = dsp_train(&["search", "--env", "LunarLanderContinuous-v2", "--out", "unused", "--order", "1,1"]);
     assert!(!bad.status.success());
     assert!(stderr(&bad).contains("anchoring.order: dimension 1 appears twice"), "{}", stderr(&bad));
+}
+
+// Reliability: hostile input, reused run directories, signals, resource limits.
+
+/// Runs dsp-train through `sh -c "$prelude && exec dsp-train ARGS"` (a umask, a stack limit).
+fn dsp_train_with(prelude: &str, args: &[&str]) -> Output {
+    let command = format!("{prelude} && exec \"$0\" \"$@\"");
+    Command::new("sh").arg("-c").arg(command).arg(env!("CARGO_BIN_EXE_dsp-train")).args(args).output().unwrap()
+}
+
+fn failure(o: &Output) -> String {
+    assert_eq!(o.status.code(), Some(1), "expected a failure: {}{}", stdout(o), stderr(o));
+    let e = stderr(o);
+    assert_eq!(e.lines().count(), 1, "{e}");
+    e
+}
+
+#[test]
+fn usage_errors_print_clap_message_naming_the_argument_and_exit_2() {
+    let cases: [(&[&str], &str); 3] = [
+        (&["search", "--env", "Pendulum-v0"], "the following required arguments were not provided:\n  --out <OUT>"),
+        (&["search", "--frobnicate"], "unexpected argument '--frobnicate' found"),
+        // A negative number is a bad value, not an unknown flag.
+        (&["search", "--env", "Pendulum-v0", "--out", "x", "--seed", "-1"], "invalid value '-1' for '--seed <SEED>'"),
+    ];
+    for (args, message) in cases {
+        let o = dsp_train(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(message), "{args:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn a_run_directory_is_not_reused_without_force_and_force_starts_clean() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(search(dir.path(), "run", &["--budget", "200"]).status.success());
+    let run = dir.path().join("run");
+    let config_before = std::fs::read(run.join("config.json")).unwrap();
+    let e = failure(&search(dir.path(), "run", &["--seed", "4", "--budget", "200"]));
+    assert!(e.contains("holds a search already: --resume it, or give --force"), "{e}");
+    assert_eq!(std::fs::read(run.join("config.json")).unwrap(), config_before, "config.json was touched");
+
+    // Other files in the way: refused too, and kept by --force.
+    std::fs::write(run.join("notes.txt"), "mine").unwrap();
+    let forced = search(dir.path(), "run", &["--seed", "4", "--budget", "200", "--force"]);
+    assert!(forced.status.success(), "{}", stderr(&forced));
+    assert_eq!(std::fs::read_to_string(run.join("notes.txt")).unwrap(), "mine");
+    let policy = std::fs::read_to_string(run.join("policy.json")).unwrap();
+    assert!(policy.contains("\"seed\": 4"), "{policy}");
+    let other = dir.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    assert!(failure(&search(dir.path(), "other", &[])).contains("is not empty (notes.txt): give --force"));
+}
+
+#[test]
+fn a_checkpoint_resumes_only_under_the_configuration_it_was_written_with() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(search(dir.path(), "a", &["--budget", "200"]).status.success());
+    assert!(search(dir.path(), "b", &["--budget", "200", "--seed", "5"]).status.success());
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    // Another run's checkpoint.
+    std::fs::copy(b.join("checkpoint.bin"), a.join("checkpoint.bin")).unwrap();
+    let e = failure(&dsp_train(&["search", "--resume", a.to_str().unwrap(), "--budget", "400"]));
+    assert!(e.contains("checkpoint.bin: written under another configuration than config.json's"), "{e}");
+    // A config.json edited by hand to another environment.
+    let text = std::fs::read_to_string(b.join("config.json")).unwrap();
+    std::fs::write(b.join("config.json"), text.replace("Pendulum-v0", "MountainCarContinuous-v0")).unwrap();
+    let e = failure(&dsp_train(&["search", "--resume", b.to_str().unwrap(), "--budget", "400"]));
+    assert!(e.contains("config.json: its content no longer matches the fingerprint"), "{e}");
+}
+
+#[test]
+fn resume_refuses_flags_that_change_the_search_and_writes_nothing_then() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(search(dir.path(), "run", &["--budget", "200"]).status.success());
+    let run = dir.path().join("run");
+    let before = std::fs::read(run.join("config.json")).unwrap();
+    let path = run.to_str().unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (&["--seed", "99"], "--seed 99: a resumed search keeps its configuration (--seed 3)"),
+        (&["--restarts", "1"], "--restarts 1: a resumed search keeps its configuration (--restarts 2)"),
+        (&["--budget", "100"], "--budget 100: a resumed search's budget can only be raised (it is 200)"),
+        (&["--no-constant-optimization"], "--no-constant-optimization: a resumed search keeps its configuration"),
+    ];
+    for (flags, message) in cases {
+        let mut args = vec!["search", "--resume", path];
+        args.extend_from_slice(flags);
+        let e = failure(&dsp_train(&args));
+        assert!(e.contains(message), "{flags:?}: {e}");
+        assert_eq!(std::fs::read(run.join("config.json")).unwrap(), before, "{flags:?} changed config.json");
+    }
+    // The same seed is no change.
+    let same = dsp_train(&["search", "--resume", path, "--seed", "3"]);
+    assert!(same.status.success(), "{}", stderr(&same));
+}
+
+/// A search in a child process, stderr piped (so progress comes as lines), stopped by `signal`
+/// once `ready` shows on stderr.
+fn signalled_search(config: &str, signal: &str, ready: &str) -> (Output, PathBuf, tempfile::TempDir) {
+    use std::io::{BufRead, BufReader, Read};
+    let dir = tempfile::tempdir().unwrap();
+    let config_path = dir.path().join("config.json");
+    std::fs::write(&config_path, config).unwrap();
+    let out = dir.path().join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dsp-train"))
+        .args(["search", "--env", "Pendulum-v0", "--out", out.to_str().unwrap(), "--config"])
+        .arg(&config_path)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = String::new();
+    loop {
+        let mut line = String::new();
+        assert!(lines.read_line(&mut line).unwrap() > 0, "the search ended before {ready:?}: {seen}");
+        seen.push_str(&line);
+        if line.contains(ready) {
+            break;
+        }
+    }
+    assert!(Command::new("kill").args([&format!("-{signal}"), &child.id().to_string()]).status().unwrap().success());
+    lines.read_to_string(&mut seen).unwrap();
+    let mut output = child.wait_with_output().unwrap();
+    output.stderr = seen.into_bytes();
+    (output, out, dir)
+}
+
+#[test]
+fn sigterm_and_sighup_stop_like_ctrl_c_with_the_signal_in_the_exit_status() {
+    let config = r#"{"budget": 200000, "restarts": 1, "checkpoint_every": 5}"#;
+    for (signal, status) in [("TERM", 143), ("HUP", 129), ("INT", 130)] {
+        // Off a terminal, progress is a line per checkpoint.
+        let (output, out, _dir) = signalled_search(config, signal, "iteration 5/1000");
+        assert_eq!(output.status.code(), Some(status), "{signal}: {}", stderr(&output));
+        assert!(stderr(&output).contains(&format!("SIG{signal} received: stopping after this iteration")));
+        let text = std::fs::read_to_string(out.join("policy.json")).unwrap();
+        assert!(text.contains("\"interrupted\": true"), "{text}");
+        assert!(out.join("checkpoint.bin").exists());
+    }
+}
+
+#[test]
+fn a_signal_during_constant_optimization_stops_it_and_keeps_the_expression_found() {
+    let config = r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 20},
+        "constant_optimization": {"episodes": 50, "evaluations": 100000000}}"#;
+    let (output, out, _dir) = signalled_search(config, "INT", "constant optimization:");
+    assert_eq!(output.status.code(), Some(130), "{}", stderr(&output));
+    let text = std::fs::read_to_string(out.join("policy.json")).unwrap();
+    assert!(text.contains("\"interrupted\": true"), "{text}");
+    assert!(stderr(&output).contains("continue with --resume"), "{}", stderr(&output));
+}
+
+#[test]
+fn counts_and_seeds_beyond_their_limits_are_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_string_lossy().into_owned()
+    };
+    let episodes = write("episodes.json", r#"{"evaluation": {"episodes": 1000000000000}}"#);
+    let seed = write("seed.json", r#"{"train_seed": 18446744073709551610}"#);
+    let array = write("array.json", "[7, 1, 2000]");
+    let op = write("op.json", r#"{"library": {"ops": ["add", "pow"]}}"#);
+    let out = d.join("out").to_string_lossy().into_owned();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--episodes", "1000000000000"],
+            "--episodes 1000000000000: must be 1 to 10000000",
+        ),
+        (
+            vec![
+                "eval",
+                "--env",
+                "Pendulum-v0",
+                "--expr",
+                "s1",
+                "--first-seed",
+                "18446744073709551615",
+                "--episodes",
+                "3",
+            ],
+            "--first-seed: 18446744073709551615: 3 seeds from here pass 2^64 - 1",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--restarts", "1000000000"],
+            "config: restarts: 1000000000: must be 1 to 1024",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &episodes],
+            "config: evaluation.episodes: 1000000000000: must be 1 to 10000000",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &seed],
+            "config: train_seed: 18446744073709551610: 50 seeds from here pass 2^64 - 1",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &array],
+            "array.json: .: a config is a JSON object of named fields, not an array",
+        ),
+        (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &op], "config: library: unknown op \"pow\""),
+        (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--threads", "0"], "--threads 0: give at least 1"),
+    ];
+    for (args, message) in cases {
+        let e = failure(&dsp_train(&args));
+        assert!(e.contains(message), "{args:?}: {e}");
+    }
+    assert!(!d.join("out").exists(), "a refused search left an output directory");
+}
+
+#[test]
+fn a_budget_that_is_not_a_whole_number_of_batches_is_rounded_down_and_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = search(dir.path(), "run", &["--budget", "399"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("note: budget 399 is not a multiple of the batch size 200: each restart samples 200 expressions (1 iterations)"), "{}", stderr(&o));
+    let log = std::fs::read_to_string(dir.path().join("run/log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 1 + 2, "{log}");
+}
+
+#[test]
+fn an_error_quotes_only_the_start_of_a_long_expression() {
+    let long = format!("{} +", vec!["s1"; 20_000].join(" + "));
+    let e = failure(&dsp_train(&["eval", "--env", "Pendulum-v0", "--expr", &long]));
+    assert!(e.len() < 300, "{} bytes: {}", e.len(), &e[..200]);
+    assert!(e.contains("more characters)"), "{e}");
+}
+
+#[cfg(unix)]
+#[test]
+fn outputs_get_the_umask_mode_and_links_are_written_through() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_config(dir.path());
+    let run = dir.path().join("run");
+    let o = dsp_train_with(
+        "umask 022",
+        &[
+            "search",
+            "--env",
+            "Pendulum-v0",
+            "--out",
+            run.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+            "--budget",
+            "200",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    for file in ["policy.json", "config.json", "log.csv", "checkpoint.bin", "training.png"] {
+        let mode = std::fs::metadata(run.join(file)).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o644, "{file}: {mode:o}");
+    }
+    let target = dir.path().join("kept.csv");
+    std::fs::write(&target, "").unwrap();
+    let link = dir.path().join("episode.csv");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let r = dsp_train(&[
+        "rollout",
+        run.join("policy.json").to_str().unwrap(),
+        "--seed",
+        "1",
+        "--csv",
+        link.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert!(std::fs::read_to_string(&target).unwrap().starts_with("step,"));
+}
+
+/// The hostile corpus (tests/hostile) through `eval` on a 1 MiB stack: an error, never an abort.
+#[cfg(unix)]
+#[test]
+fn hostile_policies_and_expressions_get_an_error_not_a_crash() {
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/hostile");
+    for entry in std::fs::read_dir(corpus.join("policy-json")).unwrap() {
+        let path = entry.unwrap().path();
+        let o = dsp_train_with(
+            "ulimit -s 1024",
+            &["eval", path.to_str().unwrap(), "--env", "Pendulum-v0", "--episodes", "2"],
+        );
+        assert!(matches!(o.status.code(), Some(0 | 1)), "{}: {:?} {}", path.display(), o.status, stderr(&o));
+    }
+    for entry in std::fs::read_dir(corpus.join("infix")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = String::from_utf8_lossy(&std::fs::read(&path).unwrap()).into_owned();
+        if text.contains('\0') {
+            continue; // an argument cannot hold NUL; the policy.json forms carry it
+        }
+        let o = dsp_train_with("ulimit -s 1024", &["eval", "--env", "Pendulum-v0", "--expr", &text, "--episodes", "2"]);
+        assert!(matches!(o.status.code(), Some(0 | 1)), "{}: {:?} {}", path.display(), o.status, stderr(&o));
+        assert!(stderr(&o).len() < 400, "{}: {}", path.display(), stderr(&o));
+    }
 }

@@ -7,8 +7,12 @@ use dsp_tests::{generate, oracles};
 const CASES: u64 = 100_000;
 
 fn regressions(target: &str) -> Vec<Vec<u8>> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/regressions").join(target);
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
+    files_in(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/regressions").join(target))
+}
+
+/// Every file of `dir` (but its README), in name order.
+fn files_in(dir: &std::path::Path) -> Vec<Vec<u8>> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
         .collect();
@@ -99,4 +103,18 @@ fn policy_json_oracle() {
     for input in regressions("policy_json") {
         oracles::policy_json(&input);
     }
+}
+
+/// The hostile corpus (tests/hostile), which also seeds the policy_json fuzz target.
+#[test]
+fn policy_json_oracle_on_hostile_inputs() {
+    let corpus = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("hostile");
+    let mut seen = 0;
+    for kind in ["infix", "policy-json"] {
+        for input in files_in(&corpus.join(kind)) {
+            oracles::policy_json(&input);
+            seen += 1;
+        }
+    }
+    assert!(seen >= 20, "{seen} hostile inputs");
 }

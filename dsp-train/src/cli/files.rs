@@ -11,8 +11,10 @@
 //!   - `hall_of_fame.csv`: the best expressions of each restart;
 //!   - `training.png`: the training curves;
 //! - `policy.json`: the result (written by the caller).
+//!
+//! A checkpoint is bound to its configuration: both carry the configuration's fingerprint, and
+//! a checkpoint resumes only under the configuration it was written with.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use dsp_train::config::SearchConfig;
@@ -21,7 +23,7 @@ use dsp_train::search::library::Library;
 use dsp_train::search::run::RunState;
 use serde::{Deserialize, Serialize};
 
-const CHECKPOINT_FORMAT: &str = "dsp-checkpoint/1";
+const CHECKPOINT_FORMAT: &str = "dsp-checkpoint/2";
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 pub const ANCHOR_FILE: &str = "anchor.json";
 pub const ROUNDS_FILE: &str = "rounds.json";
@@ -47,61 +49,149 @@ pub fn read_rounds(dir: &Path) -> Result<Vec<RoundRecord>, String> {
 }
 
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let fail = |e: std::io::Error| format!("{}: {e}", path.display());
-    let mut file = tempfile::NamedTempFile::new_in(dir).map_err(fail)?;
-    file.write_all(bytes).map_err(fail)?;
-    file.as_file().sync_all().map_err(fail)?;
-    file.persist(path).map_err(|e| fail(e.error))?;
-    Ok(())
+    dsp_cli::write_atomically(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 pub fn write_text(path: &Path, text: &str) -> Result<(), String> {
     write_bytes(path, text.as_bytes())
 }
 
+/// The files and directories a search writes into its directory; `--force` removes these and
+/// nothing else.
+fn is_run_entry(name: &str) -> bool {
+    const FILES: [&str; 8] = [
+        "config.json",
+        ANCHOR_FILE,
+        ROUNDS_FILE,
+        CHECKPOINT_FILE,
+        "log.csv",
+        "hall_of_fame.csv",
+        "training.png",
+        "policy.json",
+    ];
+    FILES.contains(&name)
+        || name.strip_prefix("round-").is_some_and(|rest| {
+            rest.split_once("-a").is_some_and(|(k, d)| {
+                !k.is_empty()
+                    && !d.is_empty()
+                    && k.bytes().all(|b| b.is_ascii_digit())
+                    && d.bytes().all(|b| b.is_ascii_digit())
+            })
+        })
+}
+
+/// What a new search into `dir` finds there: nothing (or no directory), or the names of what
+/// is in the way.
+pub fn occupants(dir: &Path) -> Result<Vec<String>, String> {
+    match std::fs::read_dir(dir) {
+        Ok(entries) => {
+            let mut names = Vec::new();
+            for entry in entries {
+                let entry = entry.map_err(|e| format!("{}: {e}", dir.display()))?;
+                names.push(entry.file_name().to_string_lossy().into_owned());
+            }
+            names.sort();
+            Ok(names)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotADirectory => {
+            Err(format!("{}: exists and is not a directory", dir.display()))
+        }
+        Err(e) => Err(format!("{}: {e}", dir.display())),
+    }
+}
+
+/// Removes an earlier search's files from `dir` (for `--force`), leaving anything else.
+pub fn clear_run(dir: &Path) -> Result<(), String> {
+    for name in occupants(dir)? {
+        if !is_run_entry(&name) {
+            continue;
+        }
+        let path = dir.join(&name);
+        let removed = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+        removed.map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
 #[derive(Serialize, Deserialize)]
 struct ConfigFile {
     env: String,
+    /// [`fingerprint`] of `env` and `config`, as the checkpoints carry it.
+    #[serde(default)]
+    fingerprint: String,
     config: SearchConfig,
 }
 
+/// What a checkpoint must have been written under: a hash of the environment and every field
+/// of the configuration but the budget (which a resume may raise; docs/training.md).
+pub fn fingerprint(env: &str, config: &SearchConfig) -> String {
+    use sha2::Digest;
+    let mut bound = config.clone();
+    bound.budget = 0;
+    let text = serde_json::to_string(&(env, &bound)).unwrap_or_default();
+    let digest = sha2::Sha256::digest(text.as_bytes());
+    digest.iter().take(16).map(|b| format!("{b:02x}")).collect()
+}
+
 pub fn write_config(dir: &Path, env: &str, config: &SearchConfig) -> Result<(), String> {
-    let text = serde_json::to_string_pretty(&ConfigFile { env: env.to_string(), config: config.clone() })
-        .map_err(|e| e.to_string())?;
+    let file = ConfigFile { env: env.to_string(), fingerprint: fingerprint(env, config), config: config.clone() };
+    let text = serde_json::to_string_pretty(&file).map_err(|e| e.to_string())?;
     write_text(&dir.join("config.json"), &format!("{text}\n"))
 }
 
+/// The environment and configuration of the search in `dir`, checked against the fingerprint
+/// written with them (a hand-edited config.json would resume checkpoints it did not write).
 pub fn read_config(dir: &Path) -> Result<(String, SearchConfig), String> {
     let path = dir.join("config.json");
     let text =
         std::fs::read_to_string(&path).map_err(|e| format!("{}: {e} (is this a search directory?)", path.display()))?;
-    let file: ConfigFile = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    if !value.is_object() {
+        return Err(format!("{}: not a search's config.json (expected a JSON object)", path.display()));
+    }
+    let file: ConfigFile = serde_json::from_value(value).map_err(|e| format!("{}: {e}", path.display()))?;
+    if file.fingerprint != fingerprint(&file.env, &file.config) {
+        return Err(format!(
+            "{}: its content no longer matches the fingerprint it was written with; a search resumes only under the configuration it started with (start a new one with --force to change it)",
+            path.display()
+        ));
+    }
     Ok((file.env, file.config))
 }
 
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {
     format: String,
+    /// The [`fingerprint`] of the configuration the states were computed under.
+    fingerprint: String,
     states: Vec<RunState>,
 }
 
-pub fn write_checkpoint(dir: &Path, states: &[RunState]) -> Result<(), String> {
-    let bytes = postcard::to_stdvec(&Checkpoint { format: CHECKPOINT_FORMAT.into(), states: states.to_vec() })
-        .map_err(|e| format!("checkpoint: {e}"))?;
+pub fn write_checkpoint(dir: &Path, fingerprint: &str, states: &[RunState]) -> Result<(), String> {
+    let checkpoint =
+        Checkpoint { format: CHECKPOINT_FORMAT.into(), fingerprint: fingerprint.to_string(), states: states.to_vec() };
+    let bytes = postcard::to_stdvec(&checkpoint).map_err(|e| format!("checkpoint: {e}"))?;
     write_bytes(&dir.join(CHECKPOINT_FILE), &bytes)
 }
 
-pub fn read_checkpoint(dir: &Path) -> Result<Vec<RunState>, String> {
+/// The states of `dir`'s checkpoint, which must have been written under `fingerprint`.
+pub fn read_checkpoint(dir: &Path, fingerprint: &str) -> Result<Vec<RunState>, String> {
     let path = dir.join(CHECKPOINT_FILE);
     let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    // The format string comes first, so that another version is named as such.
+    let format = postcard::take_from_bytes::<String>(&bytes).map(|(f, _)| f).unwrap_or_default();
+    if format != CHECKPOINT_FORMAT {
+        return Err(format!("{}: format {format:?}, expected {CHECKPOINT_FORMAT:?}", path.display()));
+    }
     let checkpoint: Checkpoint =
         postcard::from_bytes(&bytes).map_err(|e| format!("{}: not a dsp checkpoint ({e})", path.display()))?;
-    if checkpoint.format != CHECKPOINT_FORMAT {
-        return Err(format!("{}: format {:?}, expected {CHECKPOINT_FORMAT:?}", path.display(), checkpoint.format));
+    if checkpoint.fingerprint != fingerprint {
+        return Err(format!(
+            "{}: written under another configuration than config.json's (fingerprint {}, config {fingerprint}); it cannot be resumed under this one",
+            path.display(),
+            checkpoint.fingerprint
+        ));
     }
     let mut states = checkpoint.states;
     states.sort_by_key(|s| s.restart);
@@ -181,11 +271,4 @@ pub fn write_records(dir: &Path, states: &[RunState], library: &Library, plot: b
         .collect();
     let png = dsp_train::plot::line_chart("expressions", "reward", &series);
     write_bytes(&dir.join("training.png"), &png)
-}
-
-/// `dsp-train bench`.
-pub fn bench(env_id: &str) -> Result<(), String> {
-    let figures = dsp_train::bench::run(env_id).map_err(|e| e.to_string())?;
-    println!("{figures}");
-    Ok(())
 }

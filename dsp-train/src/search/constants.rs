@@ -135,6 +135,21 @@ pub fn optimize(
     evaluations: usize,
     seed: u64,
 ) -> Result<Optimized, EvalError> {
+    let result = optimize_observed(policy, dims, registration, seeds, evaluations, seed, &|_| true)?;
+    Ok(result.unwrap_or_else(|| unreachable!("an optimization that always continues is never stopped")))
+}
+
+/// [`optimize`], reporting the objective evaluations done after every CMA-ES generation to
+/// `progress`, which returns whether to go on; `None` if it said stop.
+pub fn optimize_observed(
+    policy: &PolicyFile,
+    dims: &[usize],
+    registration: &Registration,
+    seeds: &[u64],
+    evaluations: usize,
+    seed: u64,
+    progress: &dyn Fn(usize) -> bool,
+) -> Result<Option<Optimized>, EvalError> {
     let forms: Vec<SumForm> = dims.iter().map(|&d| SumForm::of(&policy.actions[d])).collect();
     let widths: Vec<usize> = forms.iter().map(|f| f.initial().len()).collect();
     let n_inputs = policy.observation_size;
@@ -153,7 +168,7 @@ pub fn optimize(
     let unchanged =
         |evaluations| Optimized { exprs: policy.actions.clone(), before, after: before, evaluations, improved: false };
     if start.is_empty() {
-        return Ok(unchanged(0));
+        return Ok(Some(unchanged(0)));
     }
     // Search in relative units: parameter i moves by about max(|p_i|, 0.1) per unit step.
     let scales: Vec<f64> = start.iter().map(|p| p.abs().max(0.1)).collect();
@@ -175,19 +190,28 @@ pub fn optimize(
         .seed(seed)
         .build(objective)
         .map_err(|e| EvalError(format!("constant optimization: {e:?}")))?;
-    let result = cma.run();
+    // `run` stepped by hand, so that progress is seen and a stop is answered per generation.
+    loop {
+        if cma.next().is_some() {
+            break;
+        }
+        if !progress(cma.function_evals()) {
+            return Ok(None);
+        }
+    }
     let evaluations_done = cma.function_evals();
-    match result.overall_best.and_then(|b| build(&point(&b.point))) {
+    let best = cma.overall_best_individual().and_then(|b| build(&point(&b.point)));
+    Ok(Some(match best {
         Some(best) => {
             let after = score(&best);
             if after > before {
-                Ok(Optimized { exprs: best.actions, before, after, evaluations: evaluations_done, improved: true })
+                Optimized { exprs: best.actions, before, after, evaluations: evaluations_done, improved: true }
             } else {
-                Ok(unchanged(evaluations_done))
+                unchanged(evaluations_done)
             }
         }
-        None => Ok(unchanged(evaluations_done)),
-    }
+        None => unchanged(evaluations_done),
+    }))
 }
 
 #[cfg(test)]

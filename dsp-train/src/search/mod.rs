@@ -26,7 +26,7 @@ use crate::rollout::ReturnStats;
 use library::Library;
 use prior::Prior;
 use reward::RewardFunction;
-use run::{Observer, RewardCache, RunState, Scored};
+use run::{Observer, RewardCache, RunState, Scored, Stage};
 
 /// Why a search cannot start.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -201,6 +201,18 @@ impl Search {
     /// completes the policy (every other dimension already an expression); returns the final
     /// policy with its provenance.
     pub fn finish(&self, states: &[RunState]) -> Result<Finished, SearchError> {
+        let finished = self.finish_observed(states, &run::Silent)?;
+        Ok(finished.unwrap_or_else(|| unreachable!("a silent observer never stops the search")))
+    }
+
+    /// [`Search::finish`], reporting each step to `observer` and stopping between steps and
+    /// between CMA-ES generations once it asks to: `None` then (nothing is half done; calling
+    /// this again on the same states redoes it all and gives the same result).
+    pub fn finish_observed(
+        &self,
+        states: &[RunState],
+        observer: &dyn Observer,
+    ) -> Result<Option<Finished>, SearchError> {
         let (restart, best) = self.best(states).ok_or_else(|| SearchError("no expression was evaluated".into()))?;
         let found = self.policy(&best.tokens).ok_or_else(|| {
             SearchError("the policy is not fully symbolic yet: some dimensions still come from the anchor".into())
@@ -210,6 +222,8 @@ impl Search {
             evaluate(p, &self.registration, c.evaluation.first_seed, c.evaluation.episodes, FloatType::F64)
                 .map_err(|e: EvalError| SearchError(e.to_string()))
         };
+        let episodes = c.evaluation.episodes;
+        observer.stage(Stage::HeldOut { episodes });
         let before = heldout(&found)?;
         let mut policy = found.clone();
         let mut optimization = None;
@@ -231,15 +245,19 @@ impl Search {
                 }
             }
             let dims: Vec<usize> = (0..start.actions.len()).collect();
-            let result = constants::optimize(
-                &start,
-                &dims,
-                &self.registration,
-                &seeds,
-                c.constant_optimization.evaluations,
-                c.seed,
-            )
-            .map_err(|e| SearchError(e.to_string()))?;
+            let of = c.constant_optimization.evaluations;
+            if observer.should_stop() {
+                return Ok(None);
+            }
+            observer.stage(Stage::ConstantOptimization { evaluations: 0, of });
+            let progress = |evaluations: usize| {
+                observer.stage(Stage::ConstantOptimization { evaluations, of });
+                !observer.should_stop()
+            };
+            let result = constants::optimize_observed(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)
+                .map_err(|e| SearchError(e.to_string()))?;
+            let Some(result) = result else { return Ok(None) };
+            observer.stage(Stage::Validation { episodes: c.constant_optimization.validation_episodes });
             let validation_seeds: Vec<u64> = (0..c.constant_optimization.validation_episodes as u64)
                 .map(|i| c.constant_optimization.validation_seed + i)
                 .collect();
@@ -255,7 +273,15 @@ impl Search {
             }
             optimization = Some((constants::Optimized { before: found_score, improved, ..result }, validation));
         }
-        let after = if optimization.as_ref().is_some_and(|(o, _)| o.improved) { heldout(&policy)? } else { before };
+        if observer.should_stop() {
+            return Ok(None);
+        }
+        let after = if optimization.as_ref().is_some_and(|(o, _)| o.improved) {
+            observer.stage(Stage::HeldOutOptimized { episodes });
+            heldout(&policy)?
+        } else {
+            before
+        };
         let mut extra = serde_json::Map::new();
         extra.insert("restart".into(), restart.into());
         let texts =
@@ -290,14 +316,14 @@ impl Search {
             config: serde_json::to_value(c).ok(),
             extra: extra.into_iter().collect(),
         });
-        Ok(Finished {
+        Ok(Some(Finished {
             policy,
             restart,
             found: best.clone(),
             heldout_before: before,
             heldout_after: after,
             optimization,
-        })
+        }))
     }
 }
 

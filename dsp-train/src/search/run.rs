@@ -106,8 +106,23 @@ pub trait Observer: Sync {
     fn iteration(&self, state: &RunState, library: &Library);
     /// Every `checkpoint_every` iterations and when the run ends.
     fn checkpoint(&self, state: &RunState);
-    /// Polled once per iteration: stop the run early (Ctrl-C).
+    /// Polled once per iteration, and between the steps after the runs: stop early (a signal).
     fn should_stop(&self) -> bool;
+    /// The steps after the runs ([`crate::search::Search::finish_observed`]) as they go.
+    fn stage(&self, _stage: Stage) {}
+}
+
+/// A step after the runs, reported as it starts or advances.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Held-out episodes of the policy as found.
+    HeldOut { episodes: usize },
+    /// Constant optimization: objective evaluations done of the most it may spend.
+    ConstantOptimization { evaluations: usize, of: usize },
+    /// The optimized constants checked on validation episodes.
+    Validation { episodes: usize },
+    /// Held-out episodes of the policy with optimized constants.
+    HeldOutOptimized { episodes: usize },
 }
 
 /// An observer that reports nothing and never stops a run: for library users and tests.
