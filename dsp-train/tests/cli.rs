@@ -199,6 +199,10 @@ fn errors_are_one_line_with_a_non_zero_exit() {
     let bad_type = write("bad_type.json", r#"{"prior": {"max_length": "long"}}"#);
     let cartpole = write("cartpole.json", r#"{"env": "CartPoleContinuous-v0", "actions": [{"infix": "10*s3 + s4"}]}"#);
     let broken = write("broken.json", r#"{"env": "Pendulum-v0", "actions": [{"infix": "s1 +"}]}"#);
+    let episodes = write("episodes.json", r#"{"evaluation": {"episodes": 1000000000000}}"#);
+    let seed = write("seed.json", r#"{"train_seed": 18446744073709551610}"#);
+    let array = write("array.json", "[7, 1, 2000]");
+    let op = write("op.json", r#"{"library": {"ops": ["add", "pow"]}}"#);
     let file_in_the_way = write("file", "");
     let out = d.join("out").to_string_lossy().into_owned();
     let blocked = format!("{file_in_the_way}/sub");
@@ -238,6 +242,43 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         ),
         (vec!["eval", "missing.json"], "missing.json: No such file or directory"),
         (vec!["search", "--resume", d.to_str().unwrap()], "config.json: No such file or directory"),
+        // Counts and seeds beyond their limits, refused before anything is written.
+        (
+            vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--episodes", "1000000000000"],
+            "--episodes 1000000000000: must be 1 to 10000000",
+        ),
+        (
+            vec![
+                "eval",
+                "--env",
+                "Pendulum-v0",
+                "--expr",
+                "s1",
+                "--first-seed",
+                "18446744073709551615",
+                "--episodes",
+                "3",
+            ],
+            "--first-seed: 18446744073709551615: 3 seeds from here pass 2^64 - 1",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--restarts", "1000000000"],
+            "config: restarts: 1000000000: must be 1 to 1024",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &episodes],
+            "config: evaluation.episodes: 1000000000000: must be 1 to 10000000",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &seed],
+            "config: train_seed: 18446744073709551610: 50 seeds from here pass 2^64 - 1",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &array],
+            "array.json: .: a config is a JSON object of named fields, not an array",
+        ),
+        (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &op], "config: library: unknown op \"pow\""),
+        (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--threads", "0"], "--threads 0: give at least 1"),
         (vec!["bench", "--env", "Nope-v0"], "unknown environment"),
     ];
     for (args, message) in cases {
@@ -462,65 +503,6 @@ fn a_signal_during_constant_optimization_stops_it_and_keeps_the_expression_found
     let text = std::fs::read_to_string(out.join("policy.json")).unwrap();
     assert!(text.contains("\"interrupted\": true"), "{text}");
     assert!(stderr(&output).contains("continue with --resume"), "{}", stderr(&output));
-}
-
-#[test]
-fn counts_and_seeds_beyond_their_limits_are_refused_before_anything_is_written() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let write = |name: &str, text: &str| {
-        let p = d.join(name);
-        std::fs::write(&p, text).unwrap();
-        p.to_string_lossy().into_owned()
-    };
-    let episodes = write("episodes.json", r#"{"evaluation": {"episodes": 1000000000000}}"#);
-    let seed = write("seed.json", r#"{"train_seed": 18446744073709551610}"#);
-    let array = write("array.json", "[7, 1, 2000]");
-    let op = write("op.json", r#"{"library": {"ops": ["add", "pow"]}}"#);
-    let out = d.join("out").to_string_lossy().into_owned();
-    let cases: Vec<(Vec<&str>, &str)> = vec![
-        (
-            vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--episodes", "1000000000000"],
-            "--episodes 1000000000000: must be 1 to 10000000",
-        ),
-        (
-            vec![
-                "eval",
-                "--env",
-                "Pendulum-v0",
-                "--expr",
-                "s1",
-                "--first-seed",
-                "18446744073709551615",
-                "--episodes",
-                "3",
-            ],
-            "--first-seed: 18446744073709551615: 3 seeds from here pass 2^64 - 1",
-        ),
-        (
-            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--restarts", "1000000000"],
-            "config: restarts: 1000000000: must be 1 to 1024",
-        ),
-        (
-            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &episodes],
-            "config: evaluation.episodes: 1000000000000: must be 1 to 10000000",
-        ),
-        (
-            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &seed],
-            "config: train_seed: 18446744073709551610: 50 seeds from here pass 2^64 - 1",
-        ),
-        (
-            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &array],
-            "array.json: .: a config is a JSON object of named fields, not an array",
-        ),
-        (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &op], "config: library: unknown op \"pow\""),
-        (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--threads", "0"], "--threads 0: give at least 1"),
-    ];
-    for (args, message) in cases {
-        let e = failure(&dsp_train(&args));
-        assert!(e.contains(message), "{args:?}: {e}");
-    }
-    assert!(!d.join("out").exists(), "a refused search left an output directory");
 }
 
 #[test]

@@ -26,8 +26,9 @@ impl Precision {
     }
 }
 
+/// The policy a command takes: a policy.json, or expressions for an environment.
 #[derive(Args)]
-pub struct EvalArgs {
+pub struct PolicySource {
     /// A policy.json (or give --env and --expr).
     #[arg(required_unless_present = "expr", conflicts_with = "expr")]
     policy: Option<PathBuf>,
@@ -37,6 +38,19 @@ pub struct EvalArgs {
     /// One infix expression per action dimension, e.g. "10*s3 + s4".
     #[arg(long, requires = "env", allow_hyphen_values = true)]
     expr: Vec<String>,
+}
+
+impl PolicySource {
+    /// The policy and the environment it is for.
+    pub fn load(&self) -> Result<(PolicyFile, String), String> {
+        load_policy(self.policy.as_deref(), self.env.as_deref(), &self.expr)
+    }
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    source: PolicySource,
     /// Episodes, on seeds first-seed, first-seed + 1, ...
     #[arg(long, default_value_t = 1000, allow_negative_numbers = true)]
     episodes: usize,
@@ -65,7 +79,7 @@ pub struct RolloutArgs {
 }
 
 /// The policy to evaluate: a file, or expressions for an environment.
-pub fn load_policy(
+fn load_policy(
     path: Option<&Path>,
     env_override: Option<&str>,
     exprs: &[String],
@@ -105,7 +119,7 @@ pub fn load_policy(
 }
 
 pub fn eval(args: EvalArgs) -> CommandResult {
-    let (policy, env_id) = load_policy(args.policy.as_deref(), args.env.as_deref(), &args.expr)?;
+    let (policy, env_id) = args.source.load()?;
     let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
     let limit = dsp_train::config::LIMITS.episodes;
     if args.episodes == 0 || args.episodes > limit {

@@ -4,19 +4,13 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::eval::load_policy;
+use super::eval::PolicySource;
 use super::{CommandResult, Outcome, files};
 
 #[derive(Args)]
 pub struct StabilityArgs {
-    /// A policy.json (or give --env and --expr).
-    #[arg(required_unless_present = "expr", conflicts_with = "expr")]
-    policy: Option<PathBuf>,
-    #[arg(long)]
-    env: Option<String>,
-    /// The policy as an infix expression.
-    #[arg(long, requires = "env", allow_hyphen_values = true)]
-    expr: Vec<String>,
+    #[command(flatten)]
+    source: PolicySource,
     /// Print the analysis as JSON.
     #[arg(long)]
     json: bool,
@@ -30,7 +24,7 @@ pub struct StabilityArgs {
 
 pub fn run(args: StabilityArgs) -> CommandResult {
     use dsp_train::stability::{Eigenvalue, Linearization, analyze, phase_portrait};
-    let (policy, env_id) = load_policy(args.policy.as_deref(), args.env.as_deref(), &args.expr)?;
+    let (policy, env_id) = args.source.load()?;
     let a = analyze(&policy, &env_id).map_err(|e| e.to_string())?;
     let portrait = match &args.portrait {
         Some(path) => {

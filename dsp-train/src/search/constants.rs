@@ -127,21 +127,9 @@ pub fn mean_return_on(policy: &PolicyFile, registration: &Registration, seeds: &
 /// Fits the constants of the actions `dims` of `policy` together to the mean return over
 /// `seeds` (one CMA-ES run over all their parameters: in a multi-action policy the dimensions
 /// interact, and the ones found early were fitted against the anchor, not against each other).
+/// After every CMA-ES generation `progress` gets the objective evaluations done and returns
+/// whether to go on; `None` if it said stop.
 pub fn optimize(
-    policy: &PolicyFile,
-    dims: &[usize],
-    registration: &Registration,
-    seeds: &[u64],
-    evaluations: usize,
-    seed: u64,
-) -> Result<Optimized, EvalError> {
-    let result = optimize_observed(policy, dims, registration, seeds, evaluations, seed, &|_| true)?;
-    Ok(result.unwrap_or_else(|| unreachable!("an optimization that always continues is never stopped")))
-}
-
-/// [`optimize`], reporting the objective evaluations done after every CMA-ES generation to
-/// `progress`, which returns whether to go on; `None` if it said stop.
-pub fn optimize_observed(
     policy: &PolicyFile,
     dims: &[usize],
     registration: &Registration,

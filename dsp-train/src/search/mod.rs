@@ -254,7 +254,7 @@ impl Search {
                 observer.stage(Stage::ConstantOptimization { evaluations, of });
                 !observer.should_stop()
             };
-            let result = constants::optimize_observed(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)
+            let result = constants::optimize(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)
                 .map_err(|e| SearchError(e.to_string()))?;
             let Some(result) = result else { return Ok(None) };
             observer.stage(Stage::Validation { episodes: c.constant_optimization.validation_episodes });
