@@ -2,14 +2,19 @@
 
 use core::fmt;
 
+use crate::limits::{MAX_PROGRAM_TOKENS, MAX_STACK_DEPTH};
+
 /// Why a token list is not a valid program. `position` is the index of the offending token in
 /// prefix order (the list's length for a missing operand).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ProgramError {
+    /// The offending token's index in prefix order.
     pub position: usize,
+    /// What is wrong there.
     pub kind: ProgramErrorKind,
 }
 
+/// The kinds of [`ProgramError`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ProgramErrorKind {
     /// A program needs at least one token.
@@ -19,13 +24,25 @@ pub enum ProgramErrorKind {
     /// The expression was complete before this token.
     TrailingTokens,
     /// The token list ended with operands still missing.
-    Incomplete { missing: usize },
+    Incomplete {
+        /// Operands still missing at the end.
+        missing: usize,
+    },
     /// An input index (0-based) not below the number of inputs.
-    InputOutOfRange { index: usize },
+    InputOutOfRange {
+        /// The input's index.
+        index: usize,
+    },
     /// A constant index not below the size of the constant pool.
-    ConstOutOfRange { index: usize },
+    ConstOutOfRange {
+        /// The constant's pool index.
+        index: usize,
+    },
     /// The evaluation stack would exceed [`crate::MAX_STACK_DEPTH`].
-    TooDeep { depth: usize },
+    TooDeep {
+        /// The depth the program needs.
+        depth: usize,
+    },
 }
 
 impl fmt::Display for ProgramError {
@@ -33,7 +50,7 @@ impl fmt::Display for ProgramError {
         match self.kind {
             ProgramErrorKind::Empty => write!(f, "empty program"),
             ProgramErrorKind::TooLong => {
-                write!(f, "program longer than {} tokens", crate::MAX_PROGRAM_TOKENS)
+                write!(f, "program longer than {MAX_PROGRAM_TOKENS} tokens")
             }
             ProgramErrorKind::TrailingTokens => {
                 write!(f, "token {}: the expression is already complete", self.position)
@@ -48,7 +65,7 @@ impl fmt::Display for ProgramError {
                 write!(f, "token {}: constant {index} is not in the pool", self.position)
             }
             ProgramErrorKind::TooDeep { depth } => {
-                write!(f, "evaluation stack depth {depth} exceeds the limit {}", crate::MAX_STACK_DEPTH)
+                write!(f, "evaluation stack depth {depth} exceeds the limit {MAX_STACK_DEPTH}")
             }
         }
     }
@@ -60,23 +77,54 @@ impl core::error::Error for ProgramError {}
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EncodeError {
     /// A policy has 1 to 255 outputs.
-    OutputCount { outputs: usize },
+    OutputCount {
+        /// The number of programs given.
+        outputs: usize,
+    },
     /// A policy has at most 255 inputs.
-    InputCount { inputs: usize },
+    InputCount {
+        /// The number of inputs given.
+        inputs: usize,
+    },
     /// One `(low, high)` pair per output.
-    BoundsCount { bounds: usize, outputs: usize },
+    BoundsCount {
+        /// The number of pairs given.
+        bounds: usize,
+        /// The number of outputs (programs).
+        outputs: usize,
+    },
     /// Bounds must be finite with `low <= high`.
-    BadBounds { output: usize },
+    BadBounds {
+        /// The output whose bounds are bad.
+        output: usize,
+    },
     /// At most 65535 pool constants.
-    ConstCount { consts: usize },
+    ConstCount {
+        /// The number of constants given.
+        consts: usize,
+    },
     /// Constants must be finite.
-    NonFiniteConst { index: usize },
+    NonFiniteConst {
+        /// The constant's pool index.
+        index: usize,
+    },
     /// A program is invalid.
-    Program { output: usize, error: ProgramError },
+    Program {
+        /// The output whose program it is.
+        output: usize,
+        /// What is wrong with it.
+        error: ProgramError,
+    },
     /// A program's code exceeds 65535 bytes.
-    ProgramTooBig { output: usize },
+    ProgramTooBig {
+        /// The output whose program it is.
+        output: usize,
+    },
     /// The output buffer is shorter than [`crate::PolicyParts::encoded_len`].
-    BufferTooSmall { needed: usize },
+    BufferTooSmall {
+        /// The encoded length.
+        needed: usize,
+    },
 }
 
 impl fmt::Display for EncodeError {
@@ -117,50 +165,101 @@ impl core::error::Error for EncodeError {}
 /// was found.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct DecodeError {
+    /// Byte offset in the input.
     pub offset: usize,
+    /// What is wrong there.
     pub kind: DecodeErrorKind,
 }
 
+/// The kinds of [`DecodeError`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DecodeErrorKind {
     /// The input ends before `needed` bytes.
-    Truncated { needed: usize },
+    Truncated {
+        /// The length the input would need.
+        needed: usize,
+    },
     /// The first four bytes are not `DSPB`.
     BadMagic,
     /// A format version this decoder does not know.
-    UnsupportedVersion { version: u8 },
+    UnsupportedVersion {
+        /// The header's version byte.
+        version: u8,
+    },
     /// The header's precision byte is neither 4 (f32) nor 8 (f64).
-    UnknownPrecision { width: u8 },
+    UnknownPrecision {
+        /// The header's precision byte.
+        width: u8,
+    },
     /// The bytecode is for another precision than the one asked for.
-    PrecisionMismatch { stored: u8, requested: u8 },
+    PrecisionMismatch {
+        /// The stored width in bytes.
+        stored: u8,
+        /// The width of the type asked for.
+        requested: u8,
+    },
     /// The input goes on after the declared length.
-    TrailingBytes { declared: usize },
+    TrailingBytes {
+        /// The length the header declares (or where the last program ends).
+        declared: usize,
+    },
     /// The CRC-32 does not match: the bytes were corrupted.
-    BadChecksum { stored: u32, computed: u32 },
+    BadChecksum {
+        /// The CRC-32 in the bytes.
+        stored: u32,
+        /// The CRC-32 of the bytes before it.
+        computed: u32,
+    },
     /// A header count is out of range (zero outputs, say).
     BadCount,
     /// Action bounds that are not finite with `low <= high`.
-    BadBounds { output: usize },
+    BadBounds {
+        /// The output whose bounds are bad.
+        output: usize,
+    },
     /// A non-finite constant.
-    NonFiniteConst { index: usize },
+    NonFiniteConst {
+        /// The constant's pool index.
+        index: usize,
+    },
     /// A byte that is no opcode.
-    UnknownOpcode { opcode: u8 },
+    UnknownOpcode {
+        /// The byte.
+        opcode: u8,
+    },
     /// An op without enough operands.
     StackUnderflow,
     /// The stack grows beyond the header's declared maximum depth.
-    StackOverflow { declared: usize },
+    StackOverflow {
+        /// The header's declared depth.
+        declared: usize,
+    },
     /// A program leaves more than one value.
-    Unbalanced { values: usize },
+    Unbalanced {
+        /// Values left on the stack.
+        values: usize,
+    },
     /// An empty program.
     EmptyProgram,
     /// More than [`crate::MAX_PROGRAM_TOKENS`] tokens.
     ProgramTooLong,
     /// An input index not below the number of inputs.
-    InputOutOfRange { index: usize },
+    InputOutOfRange {
+        /// The input's index.
+        index: usize,
+    },
     /// A constant index not below the pool size.
-    ConstOutOfRange { index: usize },
+    ConstOutOfRange {
+        /// The constant's pool index.
+        index: usize,
+    },
     /// The declared maximum stack depth is not the programs' actual maximum.
-    DepthMismatch { declared: usize, actual: usize },
+    DepthMismatch {
+        /// The header's declared depth.
+        declared: usize,
+        /// The deepest stack of any program.
+        actual: usize,
+    },
 }
 
 impl fmt::Display for DecodeError {
@@ -204,7 +303,7 @@ impl fmt::Display for DecodeError {
                 write!(f, "program leaves {values} values instead of 1")
             }
             DecodeErrorKind::EmptyProgram => write!(f, "empty program"),
-            DecodeErrorKind::ProgramTooLong => write!(f, "program longer than {} tokens", crate::MAX_PROGRAM_TOKENS),
+            DecodeErrorKind::ProgramTooLong => write!(f, "program longer than {MAX_PROGRAM_TOKENS} tokens"),
             DecodeErrorKind::InputOutOfRange { index } => {
                 write!(f, "input s{} does not exist", index + 1)
             }
@@ -224,11 +323,26 @@ impl core::error::Error for DecodeError {}
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SizeError {
     /// The observation slice has `got` values; the policy reads `expected`.
-    Inputs { expected: usize, got: usize },
+    Inputs {
+        /// Values the policy reads.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
     /// The action slice has `got` values; the policy writes `expected`.
-    Outputs { expected: usize, got: usize },
+    Outputs {
+        /// Values the policy writes.
+        expected: usize,
+        /// Slots given.
+        got: usize,
+    },
     /// The scratch stack has `got` slots; the policy needs `needed`.
-    Scratch { needed: usize, got: usize },
+    Scratch {
+        /// Slots the policy needs.
+        needed: usize,
+        /// Slots given.
+        got: usize,
+    },
 }
 
 impl fmt::Display for SizeError {

@@ -7,17 +7,31 @@
 //! an op is one entry here and the compiler lists every backend that still has to learn it.
 //!
 //! Opcodes are append-only: an opcode once published keeps its meaning forever
-//! (pinned by the golden test in `tests/bytecode_golden.rs`).
+//! (pinned by the golden test in `tests/bytecode_golden.rs`). The two terminal opcodes,
+//! [`OPCODE_INPUT`] and [`OPCODE_CONST`], are defined here too, so this module owns the whole
+//! opcode space.
+//!
+//! This module is a leaf of the crate (it uses only the number types of `float.rs`): the
+//! interpreter implements `Executor`, the interface through which the table's dispatch drives a
+//! machine, so the dependency points from the interpreter to the table and not back.
 
-use crate::Float;
+use crate::float::{Float, Precision};
 
 /// How infix text writes an op (used by printers and parsers outside this crate).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Notation {
     /// `a <symbol> b`; a higher precedence binds tighter. All infix ops are left-associative.
-    Infix { symbol: char, precedence: u8 },
+    Infix {
+        /// The operator character, e.g. `+`.
+        symbol: char,
+        /// Binding strength: `*` and `/` (2) bind tighter than `+` and `-` (1).
+        precedence: u8,
+    },
     /// `<symbol>x`, binding tighter than every infix op.
-    Prefix { symbol: char },
+    Prefix {
+        /// The operator character, e.g. `-`.
+        symbol: char,
+    },
     /// `name(x)` with the op's name.
     Call,
 }
@@ -73,7 +87,7 @@ macro_rules! op_table {
             /// one jump table for ops and terminals alike. Generic over the executor, so that
             /// the scalar and the batched interpreter share this one definition of every op.
             #[inline(always)]
-            pub(crate) fn step<T: crate::Precision, E: crate::program::Executor<T>>(machine: &mut E, opcode: u8) {
+            pub(crate) fn step<T: Precision, E: Executor<T>>(machine: &mut E, opcode: u8) {
                 match opcode {
                     $($opcode => machine.$arity(|$($arg),+| $meaning),)+
                     OPCODE_INPUT => machine.input(),
@@ -138,6 +152,22 @@ impl core::fmt::Display for Op {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(self.name())
     }
+}
+
+/// What the op table's dispatch (`Op::step`) drives: the interpreter's scalar and batched
+/// machines execute the same ops with the same closures.
+pub(crate) trait Executor<T> {
+    /// Replaces the top of the stack `x` with `f(x)`, then moves past the opcode.
+    fn unary(&mut self, f: impl Fn(T) -> T);
+    /// Replaces the top two values with `f(first, second)`, then moves past the opcode; the
+    /// first operand in prefix order is the top of the stack.
+    fn binary(&mut self, f: impl Fn(T, T) -> T);
+    /// Pushes the input named by the byte after the opcode, and moves past both.
+    fn input(&mut self);
+    /// Pushes the pool constant named by the two bytes after the opcode, and moves past all three.
+    fn constant(&mut self);
+    /// Moves past a byte that is no opcode (validated code has none).
+    fn skip(&mut self);
 }
 
 /// Opcode of an input token: followed by one byte, the 0-based input index (`s1` is 0).

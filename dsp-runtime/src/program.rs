@@ -1,4 +1,6 @@
-//! A validated program and the interpreter that evaluates it.
+//! Programs: what a valid one is ([`check_program`] over prefix token lists), the one walk that
+//! computes a program's stack depth, and [`Program`], the view of one validated program's code
+//! in a decoded policy.
 //!
 //! In the bytecode a program's tokens are stored in *reverse* prefix order: reading prefix
 //! tokens backwards, every operand is evaluated before its operator, so the interpreter is one
@@ -6,8 +8,112 @@
 
 use core::marker::PhantomData;
 
-use crate::op::{OPCODE_CONST, OPCODE_INPUT};
-use crate::{Op, Precision, Token};
+use crate::error::{ProgramError, ProgramErrorKind};
+use crate::float::Precision;
+use crate::interpreter::interpret;
+use crate::limits::{MAX_PROGRAM_TOKENS, MAX_STACK_DEPTH};
+use crate::token::{Token, TokensReversed};
+
+/// The evaluation stack, followed token by token in the order of evaluation (reverse prefix
+/// order). The one computation of stack depth: [`check_program`], the bytecode decoder and
+/// [`Program::stack_depth`] all walk a program with it.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct StackDepth {
+    depth: usize,
+    deepest: usize,
+}
+
+impl StackDepth {
+    /// Evaluates `token`: pops its operands and pushes its value. Returns the depth after it,
+    /// `None` if the stack holds fewer values than the token has operands.
+    #[inline]
+    pub(crate) fn push(&mut self, token: Token) -> Option<usize> {
+        let below = self.depth.checked_sub(usize::from(token.arity()))?;
+        self.depth = below.saturating_add(1);
+        self.deepest = self.deepest.max(self.depth);
+        Some(self.depth)
+    }
+
+    /// Values on the stack now.
+    pub(crate) fn depth(&self) -> usize {
+        self.depth
+    }
+
+    /// Values the stack has held at its deepest.
+    pub(crate) fn deepest(&self) -> usize {
+        self.deepest
+    }
+
+    /// The deepest stack evaluating `tokens` (in the order of evaluation) needs; `None` if an
+    /// op finds fewer values than it has operands.
+    pub(crate) fn of(tokens: impl IntoIterator<Item = Token>) -> Option<usize> {
+        let mut stack = StackDepth::default();
+        for token in tokens {
+            stack.push(token)?;
+        }
+        Some(stack.deepest())
+    }
+}
+
+/// What a valid program is like; computed by [`check_program`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ProgramShape {
+    /// Number of tokens.
+    pub tokens: usize,
+    /// Bytes of bytecode.
+    pub code_bytes: usize,
+    /// Values the evaluation stack holds at its deepest.
+    pub stack_depth: usize,
+}
+
+/// Checks that `tokens`, in prefix order, are exactly one expression over `n_inputs` inputs and
+/// `n_consts` pool constants, within the language's limits.
+///
+/// ```
+/// use dsp_runtime::{check_program, Op, Token};
+/// // 10*s3 + s4, with 10 at pool index 0
+/// let t = [Token::Op(Op::Add), Token::Op(Op::Mul), Token::Const(0), Token::Input(2), Token::Input(3)];
+/// let shape = check_program(&t, 4, 1).unwrap();
+/// assert_eq!(shape.stack_depth, 3);
+/// ```
+pub fn check_program(tokens: &[Token], n_inputs: usize, n_consts: usize) -> Result<ProgramShape, ProgramError> {
+    let at = |position: usize, kind| ProgramError { position, kind };
+    if tokens.is_empty() {
+        return Err(at(0, ProgramErrorKind::Empty));
+    }
+    if tokens.len() > MAX_PROGRAM_TOKENS {
+        return Err(at(MAX_PROGRAM_TOKENS, ProgramErrorKind::TooLong));
+    }
+    // Forward pass in prefix order: operand accounting and references.
+    let mut open: usize = 1;
+    let mut code_bytes: usize = 0;
+    for (position, &token) in tokens.iter().enumerate() {
+        if open == 0 {
+            return Err(at(position, ProgramErrorKind::TrailingTokens));
+        }
+        match token {
+            Token::Input(i) if usize::from(i) >= n_inputs => {
+                return Err(at(position, ProgramErrorKind::InputOutOfRange { index: i.into() }));
+            }
+            Token::Const(i) if usize::from(i) >= n_consts => {
+                return Err(at(position, ProgramErrorKind::ConstOutOfRange { index: i.into() }));
+            }
+            _ => {}
+        }
+        open = open - 1 + usize::from(token.arity());
+        code_bytes += token.encoded_len();
+    }
+    if open != 0 {
+        return Err(at(tokens.len(), ProgramErrorKind::Incomplete { missing: open }));
+    }
+    // The stack depth of the evaluation order (reverse prefix). The forward pass has shown the
+    // list to be one complete expression, so the walk cannot run out of operands.
+    let stack_depth = StackDepth::of(tokens.iter().rev().copied()).unwrap_or(0);
+    if stack_depth > MAX_STACK_DEPTH {
+        return Err(at(0, ProgramErrorKind::TooDeep { depth: stack_depth }));
+    }
+    Ok(ProgramShape { tokens: tokens.len(), code_bytes, stack_depth })
+}
 
 /// One validated expression: a view of its code in a decoded [`crate::Policy`].
 ///
@@ -15,22 +121,22 @@ use crate::{Op, Precision, Token};
 /// path: every opcode is known, every index in range, and the stack never under- or overflows.
 #[derive(Clone, Copy, Debug)]
 pub struct Program<'a, T> {
-    pub(crate) code: &'a [u8],
-    pub(crate) consts: &'a [u8],
-    pub(crate) _precision: PhantomData<T>,
+    code: &'a [u8],
+    consts: &'a [u8],
+    _precision: PhantomData<T>,
 }
 
 impl<'a, T: Precision> Program<'a, T> {
+    /// The program `code` (validated) of a policy whose constant pool is `consts`.
+    pub(crate) fn new(code: &'a [u8], consts: &'a [u8]) -> Self {
+        Program { code, consts, _precision: PhantomData }
+    }
+
     /// The values the evaluation stack holds at its deepest: the scratch slots
     /// [`Program::eval`] needs.
     pub fn stack_depth(&self) -> usize {
-        let mut depth: usize = 0;
-        let mut deepest: usize = 0;
-        for token in self.tokens_reversed() {
-            depth = (depth + 1).saturating_sub(usize::from(token.arity()));
-            deepest = deepest.max(depth);
-        }
-        deepest
+        // Validated code never runs out of operands.
+        StackDepth::of(self.tokens_reversed()).unwrap_or(0)
     }
 
     /// The number of tokens.
@@ -48,10 +154,15 @@ impl<'a, T: Precision> Program<'a, T> {
         self.code
     }
 
+    /// The policy's constant pool, as stored.
+    pub(crate) fn consts(&self) -> &'a [u8] {
+        self.consts
+    }
+
     /// The tokens in reverse prefix order (the order of evaluation). Collect and reverse them to
     /// get the prefix order.
     pub fn tokens_reversed(&self) -> TokensReversed<'a> {
-        TokensReversed { code: self.code }
+        TokensReversed::new(self.code)
     }
 
     /// The expression's value at `inputs`, with plain IEEE-754 arithmetic: no rule for
@@ -63,225 +174,5 @@ impl<'a, T: Precision> Program<'a, T> {
     #[inline]
     pub fn eval(&self, inputs: &[T], scratch: &mut [T]) -> T {
         interpret(self.code, self.consts, inputs, scratch)
-    }
-}
-
-/// The interpreter.
-#[inline(always)]
-fn interpret<T: Precision>(code: &[u8], consts: &[u8], inputs: &[T], scratch: &mut [T]) -> T {
-    let mut machine = Machine { rest: code, top: T::ZERO, sp: 0, scratch, inputs, consts };
-    while let [opcode, ..] = machine.rest {
-        Op::step(&mut machine, *opcode);
-    }
-    machine.top
-}
-
-/// What the op table's dispatch (`Op::step`) drives: the scalar [`Machine`] and the batched
-/// [`LaneMachine`] execute the same ops with the same closures.
-pub(crate) trait Executor<T> {
-    fn unary(&mut self, f: impl Fn(T) -> T);
-    /// `f(first, second)`: the first operand in prefix order is the top of the stack.
-    fn binary(&mut self, f: impl Fn(T, T) -> T);
-    fn input(&mut self);
-    fn constant(&mut self);
-    fn skip(&mut self);
-}
-
-/// The interpreter's state. `rest` is the code not yet executed, its first byte the current
-/// opcode. `top` caches the top of the stack in a register; `scratch[..sp]` holds the values
-/// below it (the first push parks a dummy in slot 0, so depth `d` uses `d` slots).
-///
-/// Validation makes every fallback below unreachable; they exist so that no input, however it
-/// was produced, can make evaluation panic. The code is consumed by slice patterns, so there is
-/// no program counter to overflow or index with.
-pub(crate) struct Machine<'m, T> {
-    rest: &'m [u8],
-    top: T,
-    sp: usize,
-    scratch: &'m mut [T],
-    inputs: &'m [T],
-    consts: &'m [u8],
-}
-
-impl<T: Precision> Machine<'_, T> {
-    #[inline(always)]
-    fn push(&mut self, value: T) {
-        if let Some(slot) = self.scratch.get_mut(self.sp) {
-            *slot = self.top;
-        }
-        self.sp = self.sp.wrapping_add(1);
-        self.top = value;
-    }
-}
-
-/// The pool constant `lo + 256 hi` of a `T` policy.
-#[inline(always)]
-fn pool_constant<T: Precision>(consts: &[u8], lo: u8, hi: u8) -> T {
-    let start = usize::from(u16::from_le_bytes([lo, hi])) * T::WIDTH;
-    consts.get(start..start + T::WIDTH).and_then(T::from_le_slice).unwrap_or(T::ZERO)
-}
-
-impl<T: Precision> Executor<T> for Machine<'_, T> {
-    #[inline(always)]
-    fn input(&mut self) {
-        let [_, index, tail @ ..] = self.rest else {
-            self.rest = &[];
-            return;
-        };
-        let value = self.inputs.get(usize::from(*index)).copied().unwrap_or(T::ZERO);
-        self.rest = tail;
-        self.push(value);
-    }
-
-    #[inline(always)]
-    fn constant(&mut self) {
-        let [_, lo, hi, tail @ ..] = self.rest else {
-            self.rest = &[];
-            return;
-        };
-        let value = pool_constant(self.consts, *lo, *hi);
-        self.rest = tail;
-        self.push(value);
-    }
-
-    #[inline(always)]
-    fn unary(&mut self, f: impl Fn(T) -> T) {
-        self.top = f(self.top);
-        self.skip();
-    }
-
-    #[inline(always)]
-    fn binary(&mut self, f: impl Fn(T, T) -> T) {
-        self.sp = self.sp.wrapping_sub(1);
-        let second = self.scratch.get(self.sp).copied().unwrap_or(T::ZERO);
-        self.top = f(self.top, second);
-        self.skip();
-    }
-
-    #[inline(always)]
-    fn skip(&mut self) {
-        self.rest = self.rest.get(1..).unwrap_or(&[]);
-    }
-}
-
-/// The batched interpreter: one program over many observations ("lanes") at once. Each stack
-/// slot is a column of `lanes` values, so every op dispatches once and then runs a plain loop
-/// over the lanes; each lane computes exactly what the scalar interpreter computes for it.
-pub(crate) struct LaneMachine<'m, T> {
-    pub(crate) rest: &'m [u8],
-    pub(crate) lanes: usize,
-    /// Columns in use.
-    pub(crate) sp: usize,
-    /// `depth` columns of `lanes` values.
-    pub(crate) stack: &'m mut [T],
-    /// `lanes` observations of `n_inputs` values each, lane after lane.
-    pub(crate) inputs: &'m [T],
-    pub(crate) n_inputs: usize,
-    pub(crate) consts: &'m [u8],
-}
-
-impl<T: Precision> LaneMachine<'_, T> {
-    /// The column being pushed, advancing the stack.
-    #[inline(always)]
-    fn push_column(&mut self) -> &mut [T] {
-        let start = self.sp.saturating_mul(self.lanes);
-        self.sp = self.sp.saturating_add(1);
-        let end = start.saturating_add(self.lanes);
-        self.stack.get_mut(start..end).unwrap_or(&mut [])
-    }
-
-    /// Runs the whole program; the result is in the first column.
-    #[inline(always)]
-    pub(crate) fn run(&mut self) {
-        while let [opcode, ..] = self.rest {
-            Op::step(self, *opcode);
-        }
-    }
-}
-
-impl<T: Precision> Executor<T> for LaneMachine<'_, T> {
-    #[inline(always)]
-    fn input(&mut self) {
-        let [_, index, tail @ ..] = self.rest else {
-            self.rest = &[];
-            return;
-        };
-        self.rest = tail;
-        let index = usize::from(*index);
-        let (inputs, n_inputs) = (self.inputs, self.n_inputs.max(1));
-        let column = self.push_column();
-        for (slot, obs) in column.iter_mut().zip(inputs.chunks_exact(n_inputs)) {
-            *slot = obs.get(index).copied().unwrap_or(T::ZERO);
-        }
-    }
-
-    #[inline(always)]
-    fn constant(&mut self) {
-        let [_, lo, hi, tail @ ..] = self.rest else {
-            self.rest = &[];
-            return;
-        };
-        self.rest = tail;
-        let value: T = pool_constant(self.consts, *lo, *hi);
-        self.push_column().fill(value);
-    }
-
-    #[inline(always)]
-    fn unary(&mut self, f: impl Fn(T) -> T) {
-        let start = self.sp.saturating_sub(1).saturating_mul(self.lanes);
-        if let Some(column) = self.stack.get_mut(start..start.saturating_add(self.lanes)) {
-            for x in column {
-                *x = f(*x);
-            }
-        }
-        self.skip();
-    }
-
-    #[inline(always)]
-    fn binary(&mut self, f: impl Fn(T, T) -> T) {
-        // The top column holds the first operand, the one below the second; the result
-        // replaces the second.
-        let top = self.sp.saturating_sub(1).saturating_mul(self.lanes);
-        let (below, above) = self.stack.split_at_mut(top.min(self.stack.len()));
-        let second_start = top.saturating_sub(self.lanes);
-        if let (Some(second), Some(first)) = (below.get_mut(second_start..), above.get(..self.lanes)) {
-            for (s, &a) in second.iter_mut().zip(first) {
-                *s = f(a, *s);
-            }
-        }
-        self.sp = self.sp.saturating_sub(1);
-        self.skip();
-    }
-
-    #[inline(always)]
-    fn skip(&mut self) {
-        self.rest = self.rest.get(1..).unwrap_or(&[]);
-    }
-}
-
-/// Iterator over a program's tokens in reverse prefix order; see [`Program::tokens_reversed`].
-#[derive(Clone, Debug)]
-pub struct TokensReversed<'a> {
-    code: &'a [u8],
-}
-
-impl Iterator for TokensReversed<'_> {
-    type Item = Token;
-
-    fn next(&mut self) -> Option<Token> {
-        let (token, tail) = decode_token(self.code)?;
-        self.code = tail;
-        Some(token)
-    }
-}
-
-/// Reads the token at the start of `code`, if it is a complete, known token.
-pub(crate) fn decode_token(code: &[u8]) -> Option<(Token, &[u8])> {
-    match code {
-        [OPCODE_INPUT, index, tail @ ..] => Some((Token::Input(*index), tail)),
-        [OPCODE_CONST, lo, hi, tail @ ..] => Some((Token::Const(u16::from_le_bytes([*lo, *hi])), tail)),
-        [OPCODE_INPUT | OPCODE_CONST, ..] => None,
-        [opcode, tail @ ..] => Op::from_opcode(*opcode).map(|op| (Token::Op(op), tail)),
-        [] => None,
     }
 }

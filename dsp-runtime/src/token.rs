@@ -1,12 +1,8 @@
-//! Tokens: the words a program is written in, and the check that a token list is one expression.
+//! Tokens, the words a program is written in, and their byte encoding: [`Token::encode`] and
+//! [`Token::decode`] are the one writer and the one reader of a token's bytes (an opcode from
+//! the op table, then an input index or a little-endian pool index).
 
-use crate::op::{OPCODE_CONST, OPCODE_INPUT};
-use crate::{Op, ProgramError, ProgramErrorKind};
-
-/// The most tokens one program may have.
-pub const MAX_PROGRAM_TOKENS: usize = 4096;
-/// The deepest evaluation stack one program may need.
-pub const MAX_STACK_DEPTH: usize = 1024;
+use crate::op::{OPCODE_CONST, OPCODE_INPUT, Op};
 
 /// One token of a program in prefix (pre-order) notation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -62,6 +58,18 @@ impl Token {
             }
         }
     }
+
+    /// Reads the token at the start of `code` and returns it with the bytes after it; `None`
+    /// if `code` does not start with a complete, known token.
+    pub(crate) fn decode(code: &[u8]) -> Option<(Token, &[u8])> {
+        match code {
+            [OPCODE_INPUT, index, tail @ ..] => Some((Token::Input(*index), tail)),
+            [OPCODE_CONST, lo, hi, tail @ ..] => Some((Token::Const(u16::from_le_bytes([*lo, *hi])), tail)),
+            [OPCODE_INPUT | OPCODE_CONST, ..] => None,
+            [opcode, tail @ ..] => Op::from_opcode(*opcode).map(|op| (Token::Op(op), tail)),
+            [] => None,
+        }
+    }
 }
 
 impl core::fmt::Display for Token {
@@ -75,66 +83,27 @@ impl core::fmt::Display for Token {
     }
 }
 
-/// What a valid program is like; computed by [`check_program`].
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct ProgramShape {
-    /// Number of tokens.
-    pub tokens: usize,
-    /// Bytes of bytecode.
-    pub code_bytes: usize,
-    /// Values the evaluation stack holds at its deepest.
-    pub stack_depth: usize,
+/// Iterator over a program's tokens in reverse prefix order; see
+/// [`Program::tokens_reversed`](crate::Program::tokens_reversed).
+#[derive(Clone, Debug)]
+pub struct TokensReversed<'a> {
+    code: &'a [u8],
 }
 
-/// Checks that `tokens`, in prefix order, are exactly one expression over `n_inputs` inputs and
-/// `n_consts` pool constants, within the language's limits.
-///
-/// ```
-/// use dsp_runtime::{check_program, Op, Token};
-/// // 10*s3 + s4, with 10 at pool index 0
-/// let t = [Token::Op(Op::Add), Token::Op(Op::Mul), Token::Const(0), Token::Input(2), Token::Input(3)];
-/// let shape = check_program(&t, 4, 1).unwrap();
-/// assert_eq!(shape.stack_depth, 3);
-/// ```
-pub fn check_program(tokens: &[Token], n_inputs: usize, n_consts: usize) -> Result<ProgramShape, ProgramError> {
-    let at = |position: usize, kind| ProgramError { position, kind };
-    if tokens.is_empty() {
-        return Err(at(0, ProgramErrorKind::Empty));
+impl<'a> TokensReversed<'a> {
+    /// The tokens of `code`, a program's bytecode; iteration stops at the first byte that does
+    /// not start a complete token.
+    pub(crate) fn new(code: &'a [u8]) -> Self {
+        TokensReversed { code }
     }
-    if tokens.len() > MAX_PROGRAM_TOKENS {
-        return Err(at(MAX_PROGRAM_TOKENS, ProgramErrorKind::TooLong));
+}
+
+impl Iterator for TokensReversed<'_> {
+    type Item = Token;
+
+    fn next(&mut self) -> Option<Token> {
+        let (token, tail) = Token::decode(self.code)?;
+        self.code = tail;
+        Some(token)
     }
-    // Forward pass in prefix order: operand accounting and references.
-    let mut open: usize = 1;
-    let mut code_bytes: usize = 0;
-    for (position, &token) in tokens.iter().enumerate() {
-        if open == 0 {
-            return Err(at(position, ProgramErrorKind::TrailingTokens));
-        }
-        match token {
-            Token::Input(i) if usize::from(i) >= n_inputs => {
-                return Err(at(position, ProgramErrorKind::InputOutOfRange { index: i.into() }));
-            }
-            Token::Const(i) if usize::from(i) >= n_consts => {
-                return Err(at(position, ProgramErrorKind::ConstOutOfRange { index: i.into() }));
-            }
-            _ => {}
-        }
-        open = open - 1 + usize::from(token.arity());
-        code_bytes += token.encoded_len();
-    }
-    if open != 0 {
-        return Err(at(tokens.len(), ProgramErrorKind::Incomplete { missing: open }));
-    }
-    // Backward pass: the stack depth of the evaluation order (reverse prefix).
-    let mut depth: usize = 0;
-    let mut stack_depth: usize = 0;
-    for &token in tokens.iter().rev() {
-        depth = depth + 1 - usize::from(token.arity());
-        stack_depth = stack_depth.max(depth);
-    }
-    if stack_depth > MAX_STACK_DEPTH {
-        return Err(at(0, ProgramErrorKind::TooDeep { depth: stack_depth }));
-    }
-    Ok(ProgramShape { tokens: tokens.len(), code_bytes, stack_depth })
 }
