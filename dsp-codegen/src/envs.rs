@@ -7,8 +7,11 @@
 /// What a policy needs to know about an environment.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EnvInterface {
+    /// The environment id, as policy.json names it.
     pub id: &'static str,
+    /// Inputs `s1..sn`.
     pub observation_size: usize,
+    /// `(low, high)` of each action.
     pub action_bounds: &'static [(f64, f64)],
 }
 

@@ -8,6 +8,7 @@ use dsp_runtime::{Op, ProgramError, Token, check_program};
 /// One prefix term.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Term {
+    /// An operator; its operands follow.
     Op(Op),
     /// 0-based: `Input(0)` is `s1`.
     Input(u8),
@@ -38,6 +39,7 @@ impl ConstPool {
         index as u16
     }
 
+    /// The constants, by slot.
     pub fn values(&self) -> &[f64] {
         &self.values
     }
@@ -49,7 +51,10 @@ pub enum ExprError {
     /// The runtime's validation failed (position is the term index).
     Program(ProgramError),
     /// Constants must be finite.
-    NonFiniteConst { position: usize },
+    NonFiniteConst {
+        /// The term's index.
+        position: usize,
+    },
     /// An input index beyond 255.
     TooManyInputs,
 }
@@ -83,10 +88,12 @@ impl Expr {
         Ok(Expr { terms, n_inputs })
     }
 
+    /// The terms in prefix order.
     pub fn terms(&self) -> &[Term] {
         &self.terms
     }
 
+    /// The observation size the expression was validated against.
     pub fn n_inputs(&self) -> usize {
         self.n_inputs
     }

@@ -21,7 +21,9 @@ use crate::expr::{Expr, Term, number_text};
 /// A syntax error at a character position (0-based, counted in chars).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct InfixError {
+    /// Where the problem is, in chars from the start.
     pub position: usize,
+    /// What the problem is.
     pub message: String,
 }
 

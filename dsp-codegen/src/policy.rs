@@ -33,7 +33,9 @@ pub struct PolicyFile {
 /// How a policy was found and how well it did.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
+    /// The version of the producer.
     pub dsp_version: String,
+    /// The search's seed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
     /// Mean return over the training episodes.
@@ -57,13 +59,19 @@ pub struct Provenance {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Evaluation {
+    /// Number of episodes, on seeds `first_seed..first_seed + episodes`.
     pub episodes: usize,
+    /// The first episode's seed.
     pub first_seed: u64,
     /// `f64` or `f32`: the precision the policy was evaluated in.
     pub precision: String,
+    /// Mean return.
     pub mean: f64,
+    /// Standard deviation of the returns.
     pub std: f64,
+    /// Lowest return.
     pub min: f64,
+    /// Highest return.
     pub max: f64,
 }
 
@@ -72,6 +80,7 @@ pub struct Evaluation {
 pub struct PolicyError {
     /// `actions[1].infix`, or `.` for the whole document.
     pub path: String,
+    /// What is wrong there.
     pub message: String,
 }
 
@@ -267,9 +276,13 @@ impl PolicyFile {
 /// Programs, pool and bounds in the runtime's terms (values still `f64`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RuntimeParts {
+    /// Observation size.
     pub n_inputs: usize,
+    /// `(low, high)` of each action.
     pub bounds: Vec<(f64, f64)>,
+    /// The constant pool the programs' `Token::Const` index.
     pub consts: Vec<f64>,
+    /// One prefix token list per action.
     pub programs: Vec<Vec<dsp_runtime::Token>>,
 }
 

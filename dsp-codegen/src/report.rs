@@ -8,19 +8,26 @@ use crate::policy::PolicyFile;
 /// The figures of one action's expression.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ActionReport {
+    /// The expression in infix notation.
     pub formula: String,
+    /// Its length in prefix tokens.
     pub tokens: usize,
     /// `(op, count)` for every op used, in op-table order.
     pub ops: Vec<(Op, usize)>,
+    /// The evaluation stack depth of this expression alone.
     pub stack_depth: usize,
 }
 
 /// The figures of a whole policy in one precision.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Report {
+    /// The environment the policy names, if any.
     pub env: Option<String>,
+    /// The precision reported on.
     pub float: FloatType,
+    /// Inputs `s1..sn`.
     pub observation_size: usize,
+    /// One report per action dimension.
     pub actions: Vec<ActionReport>,
     /// The deepest stack of any action: scratch values an interpreter evaluation needs.
     pub stack_depth: usize,
@@ -28,7 +35,9 @@ pub struct Report {
     pub ram_bytes: usize,
     /// Temporaries alive at once in the generated C / Rust, in bytes.
     pub generated_ram_bytes: usize,
+    /// Length of the bytecode in this precision.
     pub bytecode_bytes: usize,
+    /// The bytecode's CRC-32.
     pub checksum: u32,
 }
 
@@ -44,6 +53,7 @@ impl std::fmt::Display for ReportError {
 
 impl std::error::Error for ReportError {}
 
+/// The figures of `policy` in precision `float` (what `dsp-codegen --report` prints).
 pub fn report(policy: &PolicyFile, float: FloatType) -> Result<Report, ReportError> {
     crate::emit::check_representable(policy, float).map_err(|e| ReportError(e.to_string()))?;
     let (bytecode_bytes, checksum, stack_depth, ram_bytes) = match float {

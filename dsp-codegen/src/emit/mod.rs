@@ -1,6 +1,9 @@
 //! The code generators. Each walks the same expression trees, in post-order, so every backend
 //! computes every op on the same operands as the interpreter.
 
+// COptions::float and three CFiles fields have no docs yet; c.rs is being reworked in a
+// separate change (issue 17), which documents them and removes this allow.
+#[allow(missing_docs)]
 pub mod c;
 pub mod rust;
 
@@ -19,6 +22,7 @@ pub enum FloatType {
 }
 
 impl FloatType {
+    /// Bytes of one value.
     pub fn bytes(self) -> usize {
         match self {
             FloatType::F32 => 4,
@@ -26,6 +30,7 @@ impl FloatType {
         }
     }
 
+    /// `f32` or `f64`.
     pub fn name(self) -> &'static str {
         match self {
             FloatType::F32 => "f32",
@@ -48,9 +53,21 @@ impl FloatType {
 pub enum EmitError {
     /// A constant or bound that is finite in `f64` overflows the generated type (`1e300` in
     /// `f32`); `path` is its place in policy.json.
-    NotRepresentable { path: String, value: f64, float: FloatType },
+    NotRepresentable {
+        /// Where the value is in policy.json.
+        path: String,
+        /// The value.
+        value: f64,
+        /// The type it does not fit.
+        float: FloatType,
+    },
     /// The runtime path for generated Rust does not parse.
-    RuntimePath { path: String, message: String },
+    RuntimePath {
+        /// The path given.
+        path: String,
+        /// The parser's message.
+        message: String,
+    },
 }
 
 impl std::fmt::Display for EmitError {
@@ -118,6 +135,8 @@ impl std::fmt::Display for NameError {
 impl std::error::Error for NameError {}
 
 impl Name {
+    /// `name` if it is a valid identifier prefix: ASCII letters, digits and `_`, not starting
+    /// with a digit or `__`, at most 40 characters.
     pub fn new(name: &str) -> Result<Name, NameError> {
         let valid = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
             && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
@@ -126,6 +145,7 @@ impl Name {
         if valid { Ok(Name(name.to_string())) } else { Err(NameError(name.to_string())) }
     }
 
+    /// The name as given.
     pub fn as_str(&self) -> &str {
         &self.0
     }

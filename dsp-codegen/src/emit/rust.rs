@@ -13,6 +13,7 @@ use crate::policy::PolicyFile;
 pub struct RustOptions {
     /// Prefix of the generated items: `<name>_act`, `<NAME>_OBS_SIZE`.
     pub name: Name,
+    /// The type the generated code computes in.
     pub float: FloatType,
     /// The path generated code names the runtime by.
     pub runtime_path: String,
