@@ -1,5 +1,5 @@
 //! Anchor policies: any policy S -> A that supplies the action dimensions not yet symbolic
-//! while a multi-action policy is found one dimension at a time (method.md section 8).
+//! while a multi-action policy is found one dimension at a time (docs/method.md section 8).
 //!
 //! [`MlpAnchor`] reads the plain neural-network format `dsp-anchor-mlp/1` (dense layers, relu or
 //! linear, tanh squashing scaled to the action bounds), the format the paper's pre-trained

@@ -1,5 +1,5 @@
 //! Hybrid policies: each action dimension comes from an expression, from an anchor network, or
-//! is zero (method.md section 8). While a multi-action policy is found one dimension at a time,
+//! is zero (docs/method.md section 8). While a multi-action policy is found one dimension at a time,
 //! the dimensions already found are expressions, the one being searched is the candidate, and
 //! the rest come from the anchor.
 //!

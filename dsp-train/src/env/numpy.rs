@@ -3,8 +3,8 @@
 //! gym 0.15.4 seeds `numpy.random.RandomState` (MT19937) from a SHA-512 hash of the seed;
 //! Gymnasium 1.x seeds `numpy.random.Generator(PCG64(SeedSequence(seed)))`. Environments draw
 //! from them in the reference's call order, so a seed here gives the reference's episode.
-//! The algorithms are specified, with test vectors from the real numpy, in
-//! `shared/docs/seeding.md` of the project's references; the tests below check those vectors.
+//! What each step computes is described in `docs/seeding.md`; the tests below hold test vectors
+//! from the real numpy (its section 4).
 
 use sha2::{Digest, Sha512};
 
@@ -403,7 +403,7 @@ impl Generator {
 
 #[cfg(test)]
 mod tests {
-    //! Test vectors from the real numpy (shared/docs/seeding.md §4).
+    //! Test vectors from the real numpy (docs/seeding.md section 4).
     use super::*;
 
     /// A seed and numpy's first draws from it: three `uniform(-1, 1)`, three `random()`, three

@@ -1,4 +1,4 @@
-//! The anchoring algorithm (method.md section 8): a policy with n action dimensions is found in
+//! The anchoring algorithm (docs/method.md section 8): a policy with n action dimensions is found in
 //! rounds, one dimension per round. In a round, the dimensions already found are their
 //! expressions, the searched one is the candidate, and the rest come from the anchor (or are
 //! zero without one); the round's best expression is fixed for the rounds after it. The

@@ -1,4 +1,4 @@
-//! Constant optimization (DSP^o, method.md section 7): the best expression's constants become
+//! Constant optimization (DSP^o, docs/method.md section 7): the best expression's constants become
 //! free parameters, fitted to the closed-loop reward by CMA-ES (gradient-free: the reward is not
 //! differentiable).
 //!

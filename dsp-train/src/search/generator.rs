@@ -1,4 +1,4 @@
-//! The policy generator (method.md section 2): a single-layer LSTM whose input at each step is
+//! The policy generator (docs/method.md section 2): a single-layer LSTM whose input at each step is
 //! the one-hot parent and sibling of the node being sampled, followed by a linear layer to one
 //! logit per library token. Sampling is batched and autoregressive; gradients are computed by
 //! hand-written backpropagation through time (checked against finite differences in the tests).

@@ -1,4 +1,4 @@
-//! Priors and in-situ constraints (method.md sections 3 and 4): logit adjustments added to the
+//! Priors and in-situ constraints (docs/method.md sections 3 and 4): logit adjustments added to the
 //! policy generator's output before each token is sampled. A constraint sets a logit to -inf,
 //! so a violating token is never sampled: nothing is rejected afterwards.
 

@@ -1,4 +1,4 @@
-//! The policy evaluator (method.md section 5): a candidate's reward is its mean return over a
+//! The policy evaluator (docs/method.md section 5): a candidate's reward is its mean return over a
 //! fixed set of training episodes, its actions computed by dsp-runtime exactly as firmware
 //! would compute them (the other action dimensions, in a multi-action search, by the expressions
 //! already found and the anchor).

@@ -1,4 +1,4 @@
-//! One run of the search: sample, score, train, repeat (method.md section 6).
+//! One run of the search: sample, score, train, repeat (docs/method.md section 6).
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -156,7 +156,7 @@ pub trait Scorer: Sync {
     fn score(&self, worker: &mut Self::Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome;
 }
 
-/// The risk-seeking loss of a batch (method.md section 6), from the kept samples' advantages
+/// The risk-seeking loss of a batch (docs/method.md section 6), from the kept samples' advantages
 /// `R - R_eps`, negative log-likelihoods and discounted entropies:
 /// `mean[(R - R_eps) * (-log p)] - eta * mean[sum_t gamma^t H_t]`.
 ///

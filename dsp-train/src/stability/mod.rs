@@ -1,4 +1,4 @@
-//! Local stability of a symbolic policy in closed loop (method.md section 11).
+//! Local stability of a symbolic policy in closed loop (docs/method.md section 11).
 //!
 //! For the environments whose dynamics are known in closed form, the policy is substituted into
 //! the continuous-time dynamics the environment's step integrates, the closed loop is linearized
