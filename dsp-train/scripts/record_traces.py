@@ -11,20 +11,25 @@ described at the end of this docstring).
 
 Reference stacks (virtualenvs live OUTSIDE the repository)
 ----------------------------------------------------------
+Below, ``$OLDGYM`` and ``$GYMNASIUM`` stand for the two virtualenvs'
+directories, ``$DSO_CARTPOLE`` for a file and ``$ANCHORS`` for a directory
+(see "Regenerating every trace file"), all of your choice outside the
+repository.
+
 gym-0.15.4 (the paper's stack; old 4-tuple API, numpy 1.x)::
 
-    python3 -m venv /work/venvs/oldgym
-    /work/venvs/oldgym/bin/pip install "setuptools<58" "wheel<0.40" "numpy<2"
-    /work/venvs/oldgym/bin/pip install --no-build-isolation gym==0.15.4 box2d==2.3.10 pybullet==3.2.7
-    /work/venvs/oldgym/bin/pip install "numpy<2"
+    python3 -m venv $OLDGYM
+    $OLDGYM/bin/pip install "setuptools<58" "wheel<0.40" "numpy<2"
+    $OLDGYM/bin/pip install --no-build-isolation gym==0.15.4 box2d==2.3.10 pybullet==3.2.7
+    $OLDGYM/bin/pip install "numpy<2"
 
   pybullet 3.2.7 provides the Bullet envs (its ``pybullet_envs`` package);
   they are recorded only in this stack.
 
 gymnasium-1 (current stack; numpy 2.x)::
 
-    python3 -m venv /work/venvs/gymnasium
-    /work/venvs/gymnasium/bin/pip install gymnasium numpy "gymnasium[box2d]" pybullet
+    python3 -m venv $GYMNASIUM
+    $GYMNASIUM/bin/pip install gymnasium numpy "gymnasium[box2d]" pybullet
 
 DSO's continuous cart-pole (gym-0.15.4 stack only)
 --------------------------------------------------
@@ -33,23 +38,30 @@ DSO's continuous cart-pole (gym-0.15.4 stack only)
 ``dso/dso/task/control/envs/continuous_cartpole.py`` of the public repository
 github.com/dso-org/deep-symbolic-optimization (BSD-3-Clause; checked against
 commit d652666ea2ea2679ce3d68e554bf2092147ddec1, file blob 70ae899c8267...).
-Download that single file to a place outside this repository, e.g.
-``/work/venvs/dso_cartpole/continuous_cartpole.py``, and pass its path with
-``--dso-cartpole``.  The script registers it the way DSO does
-(``max_episode_steps=1000``, ``reward_threshold=995``).  Do not copy the file
+Download that single file to a place outside this repository
+(``$DSO_CARTPOLE``), and pass its path with ``--dso-cartpole``.  The script
+registers it the way DSO does (``max_episode_steps=1000``,
+``reward_threshold=995``).  Do not copy the file
 into this repository.
 
 Regenerating every trace file
 -----------------------------
 From the repository root::
 
-    /work/venvs/oldgym/bin/python dsp-train/scripts/record_traces.py \\
-        --stack gym-0.15.4 --dso-cartpole /work/venvs/dso_cartpole/continuous_cartpole.py
-    /work/venvs/gymnasium/bin/python dsp-train/scripts/record_traces.py --stack gymnasium-1
+    $OLDGYM/bin/python dsp-train/scripts/record_traces.py \\
+        --stack gym-0.15.4 --dso-cartpole $DSO_CARTPOLE --anchors $ANCHORS
+    $GYMNASIUM/bin/python dsp-train/scripts/record_traces.py --stack gymnasium-1
 
 Options: ``--out DIR`` (default: ``<script dir>/../tests/traces``),
-``--anchors DIR`` (default: ``/work/shared/anchors``, the ``dsp-anchor-mlp/1``
-policy files), ``--only ENVID`` (repeatable; record a subset).
+``--anchors DIR`` (optional: a directory of ``dsp-anchor-mlp/1`` policy files
+searched before the shipped ones, ``<script dir>/../anchors``), ``--only
+ENVID`` (repeatable; record a subset).  The shipped anchors drive every
+environment but the two Bullet pendula, whose anchors (DSO's TD3 models for
+``InvertedPendulumSwingupBulletEnv-v0`` and
+``InvertedDoublePendulumBulletEnv-v0``, converted to ``dsp-anchor-mlp/1``)
+are not in the repository: ``$ANCHORS`` is a directory holding them.  Packed
+(``weight_f32``) and unpacked (``weight``) files give the same actions, the
+packed weights being the float32 values exactly.
 The output is deterministic: the same command in the same venv gives the same
 bytes.  A summary (episodes, steps, returns) and the seeding self-checks are
 printed to stdout; the script exits non-zero if a self-check fails.
@@ -73,8 +85,8 @@ What is recorded
   e.g. MountainCarContinuous does float64 arithmetic on its float32 state when
   given float64 actions, so the traces say ``"action_dtype": "float64"``.)
 * Drivers:
-  - ``anchor``: the pre-trained MLP (``/work/shared/anchors/<paper env>.json``,
-    schema ``dsp-anchor-mlp/1``) in float64: h <- act(W h + b) for each layer
+  - ``anchor``: the pre-trained MLP (``<paper env>.json`` in the anchor
+    directories, schema ``dsp-anchor-mlp/1``) in float64: h <- act(W h + b) for each layer
     (relu hidden layers, linear last layer), a = low + (tanh(y) + 1) / 2 *
     (high - low), then clipped to [low, high].  The dot products are summed
     sequentially, left to right (j = 0, 1, ...), then the bias is added; tanh is
@@ -142,11 +154,13 @@ float64 sum of the step rewards in step order.
 """
 
 import argparse
+import base64
 import importlib.util
 import json
 import math
 import os
 import platform
+import struct
 import sys
 
 import numpy as np
@@ -154,7 +168,11 @@ import numpy as np
 FORMAT = "dsp-trace/1"
 INITIAL_STATE_SEEDS = [0, 1, 2, 3, 4, 42, 1000000]
 RANDOM_DRIVER_SEED_OFFSET = 12345
-DEFAULT_ANCHORS = "/work/shared/anchors"
+# The shipped anchors (dsp-train/anchors), searched after any --anchors DIR.
+SHIPPED_ANCHORS = os.path.normpath(
+    os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "anchors"))
+# Anchor file names the traces record, and the shipped file of the same model.
+SHIPPED_ANCHOR_NAMES = {"CustomCartPoleContinuous-v0.json": "CartPoleContinuous-v0.json"}
 
 # Episode plans -------------------------------------------------------------
 # Each entry: (driver, seeds, step cap or None for full episodes).
@@ -219,8 +237,8 @@ ENVS = {
 }
 RETURNS_EPISODES = 100
 
-# Seeding self-checks: reset values for a few seeds, quoted from
-# /work/shared/docs/seeding.md section 4.3.  (env key, seed) -> state prefix.
+# Seeding self-checks: reset values for a few seeds, produced by the real
+# environments (docs/seeding.md section 4.3).  (env key, seed) -> state prefix.
 SEED_CHECKS = {
     "gym-0.15.4": {
         ("Pendulum-v0", 0): [-2.8000383468574164, 0.9307818744846408],
@@ -355,8 +373,14 @@ class AnchorPolicy:
         for layer in spec["layers"]:
             if layer["activation"] not in ("relu", "linear"):
                 raise ValueError("%s: unsupported activation" % path)
-            w = np.array(layer["weight"], dtype=np.float64)
             b = np.array(layer["bias"], dtype=np.float64)
+            if "weight_f32" in layer:
+                # Packed by pack_anchor.py: float32 rows, little-endian, base64.
+                raw = base64.b64decode(layer["weight_f32"])
+                flat = struct.unpack("<%df" % (len(raw) // 4), raw)
+                w = np.array(flat, dtype=np.float64).reshape(len(b), -1)
+            else:
+                w = np.array(layer["weight"], dtype=np.float64)
             self.layers.append((w, b, layer["activation"]))
         self.low = [float(x) for x in spec["output"]["low"]]
         self.high = [float(x) for x in spec["output"]["high"]]
@@ -407,11 +431,24 @@ def floats(values):
     return out
 
 
+def find_anchor(name, anchors_dir):
+    """The path of anchor file ``name``: in ``anchors_dir`` if given, else shipped."""
+    candidates = []
+    if anchors_dir:
+        candidates.append(os.path.join(anchors_dir, name))
+    candidates.append(os.path.join(SHIPPED_ANCHORS, SHIPPED_ANCHOR_NAMES.get(name, name)))
+    for path in candidates:
+        if os.path.exists(path):
+            return path
+    sys.exit("anchor %s not found in %s: pass --anchors DIR with a dsp-anchor-mlp/1 file "
+             "of that name (see the docstring)" % (name, " or ".join(candidates)))
+
+
 class Recorder:
     def __init__(self, stack, env_cfg, anchors_dir):
         self.stack = stack
         self.cfg = env_cfg
-        self.anchor = AnchorPolicy(os.path.join(anchors_dir, env_cfg["anchor"]))
+        self.anchor = AnchorPolicy(find_anchor(env_cfg["anchor"], anchors_dir))
         self.obs_dtypes = set()
         self.history_failures = 0
 
@@ -587,7 +624,8 @@ def main():
     parser.add_argument("--stack", required=True, choices=sorted(ENVS))
     parser.add_argument("--dso-cartpole", metavar="PATH",
                         help="path to DSO's continuous_cartpole.py (gym-0.15.4 stack)")
-    parser.add_argument("--anchors", default=DEFAULT_ANCHORS, metavar="DIR")
+    parser.add_argument("--anchors", metavar="DIR",
+                        help="anchor files searched before the shipped ones (dsp-train/anchors)")
     parser.add_argument("--out", metavar="DIR",
                         default=os.path.join(os.path.dirname(os.path.abspath(__file__)),
                                              os.pardir, "tests", "traces"))
