@@ -4,8 +4,9 @@
 //! - Generated Rust calls the runtime's op table: it must match bit-for-bit, always.
 //! - Generated C must match bit-for-bit when the policy uses no transcendental op (`sin cos exp
 //!   log tanh`); with them it calls the platform's libm, which differs from the `libm` crate by
-//!   an ulp on a few percent of arguments (docs/engineering.md), and the difference is held to
-//!   the pinned bound below (`C_TOLERANCE_SCALED_ULPS`, explained in docs/semantics.md).
+//!   an ulp on a few percent of arguments, and the difference is held to the pinned bound below
+//!   (`C_TOLERANCE_SCALED_ULPS`; the measurements and the bound are in docs/semantics.md,
+//!   "Backends and how exactly they follow this page").
 
 use arbitrary::Unstructured;
 use dsp_codegen::{FloatType, PolicyFile, Term};
