@@ -58,7 +58,10 @@ pub enum ExprError {
     /// An input index beyond 255.
     TooManyInputs,
     /// A term below more than [`MAX_DEPTH`] operators.
-    TooDeep { position: usize },
+    TooDeep {
+        /// The term's index.
+        position: usize,
+    },
 }
 
 impl std::fmt::Display for ExprError {

@@ -8,8 +8,8 @@ use crate::anchor::MlpAnchor;
 use crate::config::SearchConfig;
 use crate::env;
 use crate::rollout::{RuntimeController, run_episode};
-use crate::search::Search;
 use crate::search::anchoring::{Plan, builtin_anchor};
+use crate::search::rounds::Rounds;
 use crate::search::run::Silent;
 
 /// What `bench` measured.
@@ -106,8 +106,8 @@ pub fn run(env_id: &str) -> Result<Figures, String> {
         None => None,
     };
     let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| e.to_string())?;
-    let search =
-        Search::round(registration, config.clone(), plan.start.clone(), plan.rounds[0]).map_err(|e| e.to_string())?;
+    let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan };
+    let search = rounds.round(0, &[]).map_err(|e| e.to_string())?;
     let mut states = search.initial_states();
     let start = Instant::now();
     search.run(&mut states, &Silent);

@@ -3,7 +3,8 @@
 pub mod anchor;
 pub mod bench;
 pub mod config;
-pub mod env;
+/// The environments, from their own crate (the paths `dsp_train::env::...` stay valid).
+pub use dsp_envs as env;
 pub mod evaluate;
 pub mod hybrid;
 pub mod plot;

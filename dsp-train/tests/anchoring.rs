@@ -10,12 +10,14 @@ use std::sync::Arc;
 
 use dsp_train::anchor::MlpAnchor;
 use dsp_train::config::SearchConfig;
-use dsp_train::env::{Env, EnvSpec, ObsPrecision, Reference, Registration, Step};
+use dsp_train::env::{Env, EnvSpec, ObsPrecision, Registration, Step};
 use dsp_train::evaluate::evaluate_hybrid;
 use dsp_train::hybrid::Source;
-use dsp_train::search::Search;
 use dsp_train::search::anchoring::{AnchoringConfig, Plan, RoundRecord};
-use dsp_train::search::run::Silent;
+use dsp_train::search::library::Library;
+use dsp_train::search::rounds::{Host, Outcome, Rounds};
+use dsp_train::search::run::{Observer, RunState};
+use dsp_train::search::{RoundResult, Search, SearchError};
 
 const STEPS: usize = 5;
 
@@ -30,7 +32,7 @@ impl Toy {
         Toy {
             spec: EnvSpec {
                 id: "Toy2-v0",
-                reference: Reference::Gym0154,
+                reference: None,
                 observation_size: 2,
                 action_bounds: vec![(-2.0, 2.0); 2],
                 max_episode_steps: STEPS,
@@ -123,6 +125,54 @@ fn is_twice(expr: &dsp_codegen::Expr, dim: usize) -> bool {
     })
 }
 
+/// Checks each round as the search loop reports it.
+struct Rounds2 {
+    /// The held-out mean of each round's hybrid.
+    heldout: Vec<f64>,
+}
+
+impl Observer for Rounds2 {
+    fn iteration(&self, _: &RunState, _: &Library) {}
+    fn checkpoint(&self, _: &RunState) {}
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
+impl Host for Rounds2 {
+    fn round_started(&mut self, k: usize, _rounds: usize, search: &Search, _states: &[RunState]) {
+        // The frame: earlier rounds' expressions, the anchor after.
+        for (d, source) in search.frame.sources.iter().enumerate() {
+            if d < search.dim {
+                assert!(matches!(source, Source::Expr(_)), "round {k}: dimension {d} should be fixed");
+            } else {
+                assert_eq!(*source, Source::Anchor);
+            }
+        }
+    }
+
+    fn saved_states(&mut self, _: usize, _: &Search) -> Result<Option<Vec<RunState>>, SearchError> {
+        Ok(None)
+    }
+
+    fn runs_ended(&mut self, _: usize, _: &Search, _: &[RunState]) -> Result<(), SearchError> {
+        Ok(())
+    }
+
+    fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError> {
+        let k = records.len() - 1;
+        assert!(
+            is_twice(&result.expr, result.dim),
+            "round {k}: found a{} = {}",
+            result.dim + 1,
+            dsp_codegen::infix::print(&result.expr)
+        );
+        assert_eq!(records[k].prefix, result.expr.prefix_strings());
+        self.heldout.push(result.heldout.mean);
+        Ok(())
+    }
+}
+
 #[test]
 fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
     let registration = registration();
@@ -135,51 +185,20 @@ fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
     let anchor_only = evaluate_hybrid(&plan.start, &registration, 0, 50).unwrap();
     assert!(anchor_only.mean < -1e-3, "the anchor is not optimal: {}", anchor_only.mean);
 
-    let mut records: Vec<RoundRecord> = Vec::new();
-    let mut heldout = Vec::new();
-    for (k, &dim) in plan.rounds.iter().enumerate() {
-        let frame = plan.after(&records).unwrap();
-        // The frame: earlier rounds' expressions, the anchor after.
-        for (d, source) in frame.sources.iter().enumerate() {
-            if d < dim {
-                assert!(matches!(source, Source::Expr(_)), "round {k}: dimension {d} should be fixed");
-            } else {
-                assert_eq!(*source, Source::Anchor);
-            }
-        }
-        let search = Search::round(registration, config.clone(), frame, dim).unwrap();
-        let mut states = search.initial_states();
-        search.run(&mut states, &Silent);
-        let result = search.round_result(&states).unwrap();
-        assert!(
-            is_twice(&result.expr, dim),
-            "round {k}: found a{} = {}",
-            dim + 1,
-            dsp_codegen::infix::print(&result.expr)
-        );
-        heldout.push(result.heldout.mean);
-        records.push(RoundRecord {
-            round: k + 1,
-            dim: dim + 1,
-            expr: dsp_codegen::infix::print(&result.expr),
-            prefix: result.expr.prefix_strings(),
-            train_reward: result.found.reward,
-            restart: result.restart,
-            policy: result.hybrid.describe(),
-            heldout: dsp_train::search::evaluation_of(&result.heldout, &config),
-            wall_seconds: 0.0,
-        });
-        if k + 1 == plan.rounds.len() {
-            let finished = search.finish(&states).unwrap();
-            assert_eq!(finished.policy.actions.len(), 2);
-            for (d, e) in finished.policy.actions.iter().enumerate() {
-                assert!(is_twice(e, d), "final a{} = {}", d + 1, dsp_codegen::infix::print(e));
-            }
-            // The optimum, exactly: x - 0.5 * (2 x) is 0 in floating point.
-            assert_eq!(finished.heldout_after.mean, 0.0);
-        }
+    let rounds = Rounds { registration, spec, config, plan };
+    let mut host = Rounds2 { heldout: Vec::new() };
+    let Outcome::Finished(finished) = rounds.run(Vec::new(), &mut host).unwrap() else {
+        panic!("two symbolic rounds end in a finished policy");
+    };
+    assert_eq!(finished.policy.actions.len(), 2);
+    for (d, e) in finished.policy.actions.iter().enumerate() {
+        assert!(is_twice(e, d), "final a{} = {}", d + 1, dsp_codegen::infix::print(e));
     }
+    // The optimum, exactly: x - 0.5 * (2 x) is 0 in floating point.
+    assert_eq!(finished.heldout_after.mean, 0.0);
     // Each round improves on the last hybrid: anchor, then one expression, then two.
+    let heldout = host.heldout;
+    assert_eq!(heldout.len(), 2);
     assert!(heldout[0] > anchor_only.mean, "{heldout:?} vs anchor {}", anchor_only.mean);
     assert_eq!(heldout[1], 0.0);
 }

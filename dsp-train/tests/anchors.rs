@@ -90,7 +90,7 @@ fn anchors_reproduce_the_traced_anchor_actions_bit_for_bit() {
         ("gym-0.15.4/LunarLanderContinuous-v2", "LunarLanderContinuous-v2"),
         ("gym-0.15.4/BipedalWalker-v2", "BipedalWalker-v2"),
     ] {
-        let path = format!("{}/tests/traces/{trace}.json", env!("CARGO_MANIFEST_DIR"));
+        let path = format!("{}/../dsp-envs/tests/traces/{trace}.json", env!("CARGO_MANIFEST_DIR"));
         let t: Trace = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
         let a = anchor(name);
         let mut compared = 0;

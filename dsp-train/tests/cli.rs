@@ -590,3 +590,35 @@ fn hostile_policies_and_expressions_get_an_error_not_a_crash() {
         assert!(stderr(&o).len() < 400, "{}: {}", path.display(), stderr(&o));
     }
 }
+
+/// `value` without the fields that record when and how long (at any depth).
+fn without_times(mut value: serde_json::Value) -> serde_json::Value {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(map) => {
+                map.remove("wall_seconds");
+                map.remove("created_unix");
+                map.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(items) => items.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    strip(&mut value);
+    value
+}
+
+/// The refactorings keep what a search finds: this seeded search gives, field for field and bit
+/// for bit, the policy.json the code before them wrote (dsp-train/tests/golden, written by
+/// commit d51f0bd's binary with these arguments).
+#[test]
+fn a_seeded_search_writes_the_same_policy_as_before() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = search(dir.path(), "run", &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let read = |path: &Path| -> serde_json::Value {
+        without_times(serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap())
+    };
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/pendulum-seed3.policy.json");
+    assert_eq!(read(&dir.path().join("run/policy.json")), read(&golden));
+}

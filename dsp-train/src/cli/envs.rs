@@ -17,7 +17,7 @@ pub fn run() -> CommandResult {
                     s.observation_size,
                     s.action_size(),
                     s.max_episode_steps,
-                    s.reference.name(),
+                    s.reference.map_or("none", |r| r.name()),
                     s.summary,
                     bounds.join(" ")
                 );

@@ -7,15 +7,16 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
 
 use clap::Args;
 use dsp_train::anchor::MlpAnchor;
 use dsp_train::config::SearchConfig;
 use dsp_train::env;
-use dsp_train::search::Search;
 use dsp_train::search::anchoring::{self, Plan, RoundRecord};
-use dsp_train::search::run::RunState;
+use dsp_train::search::library::Library;
+use dsp_train::search::rounds::{Host, Outcome as SearchOutcome, Rounds, Stopped};
+use dsp_train::search::run::{Observer, RunState, Stage};
+use dsp_train::search::{RoundResult, Search, SearchError};
 
 use super::progress::{RunProgress, StageProgress};
 use super::signals::StopRequest;
@@ -210,8 +211,8 @@ pub fn run(args: SearchArgs) -> CommandResult {
     let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
     let fingerprint = files::fingerprint(&spec.qualified_id(), &config);
     let n_rounds = plan.rounds.len();
-    let mut rounds = if resuming { files::read_rounds(&out)? } else { Vec::new() };
-    plan.after(&rounds).map_err(|e| format!("{}: {e}", out.join(files::ROUNDS_FILE).display()))?;
+    let records = if resuming { files::read_rounds(&out)? } else { Vec::new() };
+    plan.after(&records).map_err(|e| format!("{}: {e}", out.join(files::ROUNDS_FILE).display()))?;
     if resuming {
         // Every checkpoint there must be this configuration's, before anything is written.
         for (k, &dim) in plan.rounds.iter().enumerate() {
@@ -242,105 +243,189 @@ pub fn run(args: SearchArgs) -> CommandResult {
     }
     let stop = StopRequest::install()?;
 
+    let rounds = Rounds { registration, spec: spec.clone(), config, plan };
+    let mut host = CliHost { out, fingerprint, resuming, stop, rounds: n_rounds, progress: None, stages: None };
     // Threads are how the search runs, not what it finds: they are not part of the config.
-    // Every round is recorded, the last one too; a search resumed after its last round only
-    // has the final constant optimization left.
-    let first = rounds.len().min(n_rounds - 1);
-    for k in first..n_rounds {
-        let dim = plan.rounds[k];
-        let dir = files::round_dir(&out, k, dim, n_rounds);
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        let frame = plan.after(&rounds[..k.min(rounds.len())]).map_err(|e| e.to_string())?;
-        let search = Search::round(registration, config.clone(), frame, dim).map_err(|e| e.to_string())?;
-        if n_rounds > 1 {
-            println!("round {}/{n_rounds}: dimension {} of {}", k + 1, dim + 1, spec.qualified_id());
+    let outcome = pool.install(|| rounds.run(records, &mut host));
+    if let Some(stages) = &host.stages {
+        stages.finish();
+    }
+    let outcome = outcome.map_err(|e| e.to_string())?;
+    let out = &host.out;
+    match outcome {
+        SearchOutcome::Finished(finished) => {
+            let mut policy = finished.policy;
+            if let (Some(p), Ok(now)) =
+                (policy.provenance.as_mut(), std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH))
+            {
+                p.extra.insert("created_unix".into(), now.as_secs().into());
+            }
+            files::write_text(&out.join("policy.json"), &policy.to_json())?;
+            for (i, formula) in policy.formulas().iter().enumerate() {
+                println!("a{} = {formula}", i + 1);
+            }
+            println!(
+                "train reward {:.3} (restart {}), held-out mean over {} episodes {:.3} (std {:.3}){}",
+                finished.found.reward,
+                finished.restart,
+                finished.heldout_after.episodes,
+                finished.heldout_after.mean,
+                finished.heldout_after.std,
+                if finished.optimization.as_ref().is_some_and(|o| o.improved) {
+                    format!(", {:.3} before constant optimization", finished.heldout_before.mean)
+                } else {
+                    String::new()
+                }
+            );
+            println!("wrote {}", out.join("policy.json").display());
+            Ok(Outcome::Done)
         }
-        let checkpoint = dir.join(files::CHECKPOINT_FILE);
-        let mut states = if resuming && checkpoint.exists() {
-            files::read_checkpoint(&dir, &fingerprint)?
-        } else {
-            search.initial_states()
-        };
-        // A resumed round's wall time includes what it spent before the interruption: restarts run
-        // in lockstep, so each one's logged time is the round's.
-        let spent_before: f64 = states.iter().filter_map(|s| s.log.last()).map(|l| l.seconds).fold(0.0, f64::max);
-        let started = Instant::now();
-        let label = if n_rounds > 1 { format!("round {}/{n_rounds} a{}  ", k + 1, dim + 1) } else { String::new() };
-        let progress = RunProgress::new(&dir, &fingerprint, &stop, &states, &config, &search.library, label);
-        pool.install(|| search.run(&mut states, &progress));
-        progress.bar.finish_and_clear();
-        if let Some(e) = progress.errors.lock().unwrap_or_else(|e| e.into_inner()).first() {
-            return Err(e.clone());
+        SearchOutcome::Hybrid => {
+            println!(
+                "a dimension is fixed to the anchor, so the policy is not fully symbolic: the result is the last hybrid in {}",
+                out.join(files::ROUNDS_FILE).display()
+            );
+            Ok(Outcome::Done)
         }
-        files::write_checkpoint(&dir, &fingerprint, &states)?;
-        files::write_records(&dir, &states, &search.library, true)?;
-        let (restart, best) = search.best(&states).ok_or("stopped before any expression was evaluated")?;
-        let best_expr = dsp_codegen::infix::print(&search.library.expr(&best.tokens));
-        if stop.requested() {
-            // The best so far stays on disk: the checkpoint and hall of fame of this round, the
+        SearchOutcome::Stopped(stopped) => {
+            let Stopped { round, dim, best, expr, policy } = *stopped;
+            // The best so far stays on disk: the checkpoint and hall of fame of the round, the
             // rounds before it in rounds.json, and the policy itself once it is symbolic.
-            if let Some(mut policy) = search.policy(&best.tokens) {
-                policy.provenance = Some(interrupted_provenance(&config, best.reward));
-                files::write_text(&out.join("policy.json"), &policy.to_json())?;
-                eprintln!("interrupted: best so far written to {}", out.join("policy.json").display());
-            } else {
-                eprintln!(
-                    "interrupted in round {}/{n_rounds}: best so far a{} = {best_expr} (train reward {:.3}), in {}",
-                    k + 1,
+            match policy {
+                Some(mut policy) => {
+                    policy.provenance = Some(interrupted_provenance(&rounds.config, best.reward));
+                    files::write_text(&out.join("policy.json"), &policy.to_json())?;
+                    let when = if round == n_rounds {
+                        "before constant optimization and the held-out evaluation finished: the expression found is in"
+                    } else {
+                        "best so far written to"
+                    };
+                    eprintln!("interrupted {when} {}", out.join("policy.json").display());
+                }
+                None => eprintln!(
+                    "interrupted in round {}/{n_rounds}: best so far a{} = {expr} (train reward {:.3}), in {}",
+                    round + 1,
                     dim + 1,
                     best.reward,
-                    dir.join("hall_of_fame.csv").display()
-                );
+                    files::round_dir(out, round, dim, n_rounds).join("hall_of_fame.csv").display()
+                ),
             }
             eprintln!("continue with --resume {}", out.display());
-            return Ok(Outcome::Interrupted(stop.signal()));
-        }
-        let last = k + 1 == n_rounds;
-        if k == rounds.len() {
-            // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
-            let result = pool.install(|| search.round_result(&states)).map_err(|e| e.to_string())?;
-            let record = RoundRecord {
-                round: k + 1,
-                dim: dim + 1,
-                expr: best_expr.clone(),
-                prefix: result.expr.prefix_strings(),
-                train_reward: best.reward,
-                restart,
-                policy: result.hybrid.describe(),
-                heldout: dsp_train::search::evaluation_of(&result.heldout, &config),
-                wall_seconds: ((spent_before + started.elapsed().as_secs_f64()) * 10.0).round() / 10.0,
-            };
-            if n_rounds > 1 {
-                println!(
-                    "round {}/{n_rounds}: a{} = {best_expr}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
-                    k + 1,
-                    dim + 1,
-                    best.reward,
-                    result.heldout.mean,
-                    result.heldout.std,
-                    record.policy
-                );
-            } else {
-                println!(
-                    "found a1 = {best_expr}  train {:.3}  held-out {:.3} (std {:.3})",
-                    best.reward, result.heldout.mean, result.heldout.std
-                );
-            }
-            rounds.push(record);
-            files::write_rounds(&out, &rounds)?;
-        }
-        if last {
-            if !plan.ends_symbolic() {
-                println!(
-                    "a dimension is fixed to the anchor, so the policy is not fully symbolic: the result is the last hybrid in {}",
-                    out.join(files::ROUNDS_FILE).display()
-                );
-                return Ok(Outcome::Done);
-            }
-            return finish(&search, &states, &rounds, &out, &pool, &spec, &stop);
+            Ok(Outcome::Interrupted(host.stop.signal()))
         }
     }
-    Ok(Outcome::Done)
+}
+
+/// The command line's side of a search: the run directory's files, the progress display, and
+/// the stop request from signals.
+struct CliHost {
+    out: PathBuf,
+    fingerprint: String,
+    resuming: bool,
+    stop: StopRequest,
+    rounds: usize,
+    /// The display and checkpoints of the round in progress.
+    progress: Option<RunProgress>,
+    /// The display of the steps after the runs.
+    stages: Option<StageProgress>,
+}
+
+impl CliHost {
+    fn round_dir(&self, k: usize, search: &Search) -> PathBuf {
+        files::round_dir(&self.out, k, search.dim, self.rounds)
+    }
+}
+
+fn fail(message: String) -> SearchError {
+    SearchError(message)
+}
+
+impl Observer for CliHost {
+    fn iteration(&self, state: &RunState, library: &Library) {
+        if let Some(p) = &self.progress {
+            p.iteration(state, library);
+        }
+    }
+
+    fn checkpoint(&self, state: &RunState) {
+        if let Some(p) = &self.progress {
+            p.checkpoint(state);
+        }
+    }
+
+    fn should_stop(&self) -> bool {
+        match (&self.progress, &self.stages) {
+            (_, Some(s)) => s.should_stop(),
+            (Some(p), None) => p.should_stop(),
+            (None, None) => self.stop.requested(),
+        }
+    }
+
+    fn stage(&self, stage: Stage) {
+        if let Some(s) = &self.stages {
+            s.stage(stage);
+        }
+    }
+}
+
+impl Host for CliHost {
+    fn round_started(&mut self, k: usize, rounds: usize, search: &Search, states: &[RunState]) {
+        if rounds > 1 {
+            println!("round {}/{rounds}: dimension {} of {}", k + 1, search.dim + 1, search.spec.qualified_id());
+        }
+        let label = if rounds > 1 { format!("round {}/{rounds} a{}  ", k + 1, search.dim + 1) } else { String::new() };
+        let dir = self.round_dir(k, search);
+        self.progress =
+            Some(RunProgress::new(&dir, &self.fingerprint, &self.stop, states, &search.config, &search.library, label));
+    }
+
+    fn saved_states(&mut self, k: usize, search: &Search) -> Result<Option<Vec<RunState>>, SearchError> {
+        let dir = self.round_dir(k, search);
+        std::fs::create_dir_all(&dir).map_err(|e| fail(format!("{}: {e}", dir.display())))?;
+        if self.resuming && dir.join(files::CHECKPOINT_FILE).exists() {
+            return files::read_checkpoint(&dir, &self.fingerprint).map(Some).map_err(fail);
+        }
+        Ok(None)
+    }
+
+    fn runs_ended(&mut self, k: usize, search: &Search, states: &[RunState]) -> Result<(), SearchError> {
+        if let Some(progress) = self.progress.take() {
+            progress.bar.finish_and_clear();
+            if let Some(e) = progress.errors.lock().unwrap_or_else(|e| e.into_inner()).first() {
+                return Err(fail(e.clone()));
+            }
+        }
+        let dir = self.round_dir(k, search);
+        files::write_checkpoint(&dir, &self.fingerprint, states).map_err(fail)?;
+        files::write_records(&dir, states, &search.library, true).map_err(fail)
+    }
+
+    fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError> {
+        let Some(record) = records.last() else { return Ok(()) };
+        if self.rounds > 1 {
+            println!(
+                "round {}/{}: a{} = {}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
+                record.round,
+                self.rounds,
+                record.dim,
+                record.expr,
+                record.train_reward,
+                result.heldout.mean,
+                result.heldout.std,
+                record.policy
+            );
+        } else {
+            println!(
+                "found a1 = {}  train {:.3}  held-out {:.3} (std {:.3})",
+                record.expr, record.train_reward, result.heldout.mean, result.heldout.std
+            );
+        }
+        files::write_rounds(&self.out, records).map_err(fail)
+    }
+
+    fn finishing(&mut self) {
+        self.stages = Some(StageProgress::new(&self.stop));
+    }
 }
 
 /// The provenance of a best-so-far policy written when a signal stopped the search.
@@ -353,67 +438,6 @@ fn interrupted_provenance(config: &SearchConfig, train_reward: f64) -> dsp_codeg
         extra: [("interrupted".to_string(), serde_json::Value::Bool(true))].into_iter().collect(),
         ..Default::default()
     }
-}
-
-/// Constant optimization of the whole policy, held-out evaluation, policy.json.
-fn finish(
-    search: &Search,
-    states: &[RunState],
-    rounds: &[RoundRecord],
-    out: &Path,
-    pool: &rayon::ThreadPool,
-    spec: &env::EnvSpec,
-    stop: &StopRequest,
-) -> CommandResult {
-    let started = Instant::now();
-    let progress = StageProgress::new(stop);
-    let finished = pool.install(|| search.finish_observed(states, &progress));
-    progress.finish();
-    let Some(finished) = finished.map_err(|e| e.to_string())? else {
-        // Stopped before the final policy was complete: the expression found is the best so far.
-        let (_, best) = search.best(states).ok_or("no expression was evaluated")?;
-        if let Some(mut policy) = search.policy(&best.tokens) {
-            policy.provenance = Some(interrupted_provenance(&search.config, best.reward));
-            files::write_text(&out.join("policy.json"), &policy.to_json())?;
-            eprintln!(
-                "interrupted before constant optimization and the held-out evaluation finished: the expression found is in {}",
-                out.join("policy.json").display()
-            );
-        }
-        eprintln!("continue with --resume {}", out.display());
-        return Ok(Outcome::Interrupted(stop.signal()));
-    };
-    let mut policy = finished.policy;
-    if let Some(p) = policy.provenance.as_mut() {
-        // Every round's search and held-out evaluation, then this constant optimization and the final one.
-        let wall: f64 = rounds.iter().map(|r| r.wall_seconds).sum::<f64>() + started.elapsed().as_secs_f64();
-        p.extra.insert("wall_seconds".into(), serde_json::json!((wall * 10.0).round() / 10.0));
-        if spec.action_size() > 1 {
-            p.extra.insert("anchoring_rounds".into(), serde_json::to_value(rounds).map_err(|e| e.to_string())?);
-        }
-        if let Ok(now) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
-            p.extra.insert("created_unix".into(), now.as_secs().into());
-        }
-    }
-    files::write_text(&out.join("policy.json"), &policy.to_json())?;
-    for (i, formula) in policy.formulas().iter().enumerate() {
-        println!("a{} = {formula}", i + 1);
-    }
-    println!(
-        "train reward {:.3} (restart {}), held-out mean over {} episodes {:.3} (std {:.3}){}",
-        finished.found.reward,
-        finished.restart,
-        finished.heldout_after.episodes,
-        finished.heldout_after.mean,
-        finished.heldout_after.std,
-        if finished.optimization.as_ref().is_some_and(|o| o.improved) {
-            format!(", {:.3} before constant optimization", finished.heldout_before.mean)
-        } else {
-            String::new()
-        }
-    );
-    println!("wrote {}", out.join("policy.json").display());
-    Ok(Outcome::Done)
 }
 
 /// The anchor a config names: shipped for the environment, none, or the copy in `dir` (`given`

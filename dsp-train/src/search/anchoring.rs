@@ -207,12 +207,12 @@ pub fn builtin_anchor(env_id: &str) -> Option<&'static str> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{ObsPrecision, Reference};
+    use crate::env::ObsPrecision;
 
     fn spec(actions: usize) -> EnvSpec {
         EnvSpec {
             id: "Toy-v0",
-            reference: Reference::Gym0154,
+            reference: None,
             observation_size: 2,
             action_bounds: vec![(-1.0, 1.0); actions],
             max_episode_steps: 10,

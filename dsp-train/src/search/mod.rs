@@ -11,6 +11,7 @@ pub mod generator;
 pub mod library;
 pub mod prior;
 pub mod reward;
+pub mod rounds;
 pub mod run;
 pub mod simplify;
 

@@ -45,8 +45,8 @@ impl Model {
         let registration = env::lookup(env_id).map_err(|e| StabilityError(e.to_string()))?;
         match (registration.id, registration.reference) {
             ("CartPoleContinuous-v0", _) => Ok(Model::CartPole),
-            ("Pendulum-v0" | "Pendulum-v1", r) => Ok(Model::Pendulum(r)),
-            ("MountainCarContinuous-v0", r) => Ok(Model::MountainCar(r)),
+            ("Pendulum-v0" | "Pendulum-v1", Some(r)) => Ok(Model::Pendulum(r)),
+            ("MountainCarContinuous-v0", Some(r)) => Ok(Model::MountainCar(r)),
             (id, _) => Err(StabilityError(format!(
                 "{id} has no closed-form dynamics here; stability analysis covers CartPoleContinuous-v0, Pendulum-v0/v1 and MountainCarContinuous-v0"
             ))),

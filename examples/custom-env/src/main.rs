@@ -8,7 +8,7 @@
 
 use dsp_codegen::{COptions, FloatType, Name, PolicyFile, emit_c};
 use dsp_train::config::SearchConfig;
-use dsp_train::env::{Env, EnvSpec, ObsPrecision, Reference, Registration, Step};
+use dsp_train::env::{Env, EnvSpec, ObsPrecision, Registration, Step};
 use dsp_train::evaluate::evaluate;
 use dsp_train::search::Search;
 use dsp_train::search::run::Silent;
@@ -31,7 +31,7 @@ impl SpringMass {
         SpringMass {
             spec: EnvSpec {
                 id: "SpringMass-v0",
-                reference: Reference::Gym0154,
+                reference: None,
                 observation_size: 2,
                 action_bounds: vec![(-1.0, 1.0)],
                 max_episode_steps: STEPS,

@@ -6,7 +6,7 @@ native environments in ``dsp-train``.  Every number in them comes from the real
 reference implementation (gym 0.15.4 as pinned by the paper's code, or
 Gymnasium 1.x); nothing is simulated by this script itself.
 
-Output: ``dsp-train/tests/traces/<stack>/<EnvId>.json`` (format ``dsp-trace/1``,
+Output: ``dsp-envs/tests/traces/<stack>/<EnvId>.json`` (format ``dsp-trace/1``,
 described at the end of this docstring).
 
 Reference stacks (virtualenvs live OUTSIDE the repository)
@@ -48,9 +48,9 @@ Regenerating every trace file
 -----------------------------
 From the repository root::
 
-    $OLDGYM/bin/python dsp-train/scripts/record_traces.py \\
+    $OLDGYM/bin/python dsp-envs/scripts/record_traces.py \\
         --stack gym-0.15.4 --dso-cartpole $DSO_CARTPOLE --anchors $ANCHORS
-    $GYMNASIUM/bin/python dsp-train/scripts/record_traces.py --stack gymnasium-1
+    $GYMNASIUM/bin/python dsp-envs/scripts/record_traces.py --stack gymnasium-1
 
 Options: ``--out DIR`` (default: ``<script dir>/../tests/traces``),
 ``--anchors DIR`` (optional: a directory of ``dsp-anchor-mlp/1`` policy files
@@ -170,7 +170,7 @@ INITIAL_STATE_SEEDS = [0, 1, 2, 3, 4, 42, 1000000]
 RANDOM_DRIVER_SEED_OFFSET = 12345
 # The shipped anchors (dsp-train/anchors), searched after any --anchors DIR.
 SHIPPED_ANCHORS = os.path.normpath(
-    os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "anchors"))
+    os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, os.pardir, "dsp-train", "anchors"))
 # Anchor file names the traces record, and the shipped file of the same model.
 SHIPPED_ANCHOR_NAMES = {"CustomCartPoleContinuous-v0.json": "CartPoleContinuous-v0.json"}
 

@@ -27,7 +27,7 @@ impl CartPoleContinuous {
         CartPoleContinuous {
             spec: EnvSpec {
                 id: "CartPoleContinuous-v0",
-                reference: Reference::Gym0154,
+                reference: Some(Reference::Gym0154),
                 observation_size: 4,
                 action_bounds: vec![(-1.0, 1.0)],
                 max_episode_steps: 1000,

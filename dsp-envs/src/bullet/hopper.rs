@@ -120,7 +120,7 @@ impl Hopper {
         Ok(Hopper {
             spec: EnvSpec {
                 id,
-                reference: Reference::Gym0154,
+                reference: Some(Reference::Gym0154),
                 observation_size: time_feature.observation_size(RAW_SIZE),
                 action_bounds: vec![(-1.0, 1.0); 3],
                 max_episode_steps: MAX_EPISODE_STEPS,

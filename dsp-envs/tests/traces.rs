@@ -3,7 +3,7 @@
 //!
 //! Classic control must match at every step, bit for bit: observation, reward and flags.
 
-use dsp_train::env::{self, Env};
+use dsp_envs::{self as env, Env};
 use serde::Deserialize;
 
 #[derive(Deserialize)]

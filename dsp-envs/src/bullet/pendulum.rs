@@ -136,7 +136,7 @@ impl InvertedPendulumSwingup {
         Ok(InvertedPendulumSwingup {
             spec: EnvSpec {
                 id,
-                reference: Reference::Gym0154,
+                reference: Some(Reference::Gym0154),
                 observation_size: time_feature.observation_size(5),
                 action_bounds: vec![(-1.0, 1.0)],
                 max_episode_steps: MAX_EPISODE_STEPS,
@@ -219,7 +219,7 @@ impl InvertedDoublePendulum {
         Ok(InvertedDoublePendulum {
             spec: EnvSpec {
                 id,
-                reference: Reference::Gym0154,
+                reference: Some(Reference::Gym0154),
                 observation_size: time_feature.observation_size(9),
                 action_bounds: vec![(-1.0, 1.0)],
                 max_episode_steps: MAX_EPISODE_STEPS,

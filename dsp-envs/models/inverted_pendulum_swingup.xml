@@ -2,7 +2,7 @@
   InvertedPendulumSwingupBulletEnv-v0: a cart on a rail with one free pole, as pybullet_envs
   loads it with loadMJCF (robot_pendula.InvertedPendulumSwingup). Authored for dsp from the
   model as pybullet loads it (pybullet_data's mjcf/inverted_pendulum.xml, read back with
-  getDynamicsInfo and getJointInfo); dsp-train/tests/traces_bullet.rs checks it against recorded
+  getDynamicsInfo and getJointInfo); dsp-envs/tests/traces_bullet.rs checks it against recorded
   episodes (docs/environments.md).
 
   Bullet's MJCF importer reads only geometry, joints, contype/conaffinity, condim and friction;

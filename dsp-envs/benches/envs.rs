@@ -1,5 +1,5 @@
 //! Environment steps per second on one core, for every environment this build has.
-//! Run with `cargo bench -p dsp-train --bench envs` (add `--features box2d` for the Box2D ones,
+//! Run with `cargo bench -p dsp-envs --bench envs` (add `--features box2d` for the Box2D ones,
 //! `--features bullet` for the Bullet ones).
 //!
 //! Random actions from a fixed stream, resets included, cycling over ten seeds as a training run
@@ -9,7 +9,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use dsp_train::env;
+use dsp_envs as env;
 
 /// Reference Python figures (1 core; Gymnasium/gym `env.unwrapped` with pre-sampled actions).
 fn python_reference(id: &str) -> &'static str {

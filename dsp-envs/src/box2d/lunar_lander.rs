@@ -43,6 +43,8 @@ const HELIPAD_Y: f64 = H / 4.0;
 /// Lunar lander with continuous throttle, in the paper's (v2) or Gymnasium's (v3) version.
 pub struct LunarLanderContinuous {
     spec: EnvSpec,
+    /// The implementation reproduced (also in `spec`, for users of the trait).
+    reference: Reference,
     episode: Episode,
     starts: SeedCache<Start>,
     time: TimeLimit,
@@ -87,9 +89,10 @@ impl LunarLanderContinuous {
         // The reference's constructor resets too; an episode always exists.
         let episode = Episode::build(starts.get_or(0, |seed| Start::draw(reference, seed)));
         LunarLanderContinuous {
+            reference,
             spec: EnvSpec {
                 id,
-                reference,
+                reference: Some(reference),
                 observation_size: 8,
                 action_bounds: vec![(-1.0, 1.0); 2],
                 max_episode_steps: 1000,
@@ -107,7 +110,7 @@ impl LunarLanderContinuous {
     /// to `float32` (`np.clip(action, -1, +1).astype(np.float32)`).
     fn engine_action(&self, action: &[f64]) -> [f64; 2] {
         let clipped = [clip(action[0], -1.0, 1.0), clip(action[1], -1.0, 1.0)];
-        match self.spec.reference {
+        match self.reference {
             Reference::Gym0154 => clipped.map(f32_value),
             Reference::Gymnasium1 => clipped,
         }
@@ -290,7 +293,7 @@ impl Env for LunarLanderContinuous {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        let reference = self.spec.reference;
+        let reference = self.reference;
         let start = self.starts.get_or(seed, |seed| Start::draw(reference, seed));
         self.episode = Episode::build(start);
         self.time.reset();

@@ -17,8 +17,8 @@
 //!
 //! Run with `-- --nocapture` to see the measured figures.
 
+use dsp_envs::{self as env, Env, Step};
 use dsp_train::anchor::MlpAnchor;
-use dsp_train::env::{self, Env, Step};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -68,7 +68,7 @@ fn make(trace: &Trace) -> Box<dyn Env> {
 }
 
 fn anchor(file: &str) -> MlpAnchor {
-    let path = format!("{}/anchors/{file}", env!("CARGO_MANIFEST_DIR"));
+    let path = format!("{}/../dsp-train/anchors/{file}", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     MlpAnchor::from_json(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
 }
@@ -279,7 +279,7 @@ fn walker_prefixes(trace: &Trace, tolerance: f64) -> Vec<(usize, usize)> {
 /// numpy's `RandomState(k)` for an int `k`, the recorder's `random` driver
 /// (`RandomState(12345 + seed).uniform(low, high)` each step). An int seed takes numpy's
 /// `mt19937_seed` path (Knuth's linear initialisation), not the `init_by_array` that gym's
-/// hashed seeds take, which is all `dsp_train::env::numpy` provides.
+/// hashed seeds take, which is all `dsp_envs::numpy` provides.
 struct IntSeededRandomState {
     mt: [u32; 624],
     pos: usize,

@@ -15,7 +15,7 @@
 //! `Simulation::touches`): `[profile.dev.package.rubullet] debug-assertions = false` in the
 //! workspace's `Cargo.toml`, or `--config 'profile.dev.package.rubullet.debug-assertions=false'`.
 
-use dsp_train::env::{self, Env, Step};
+use dsp_envs::{self as env, Env, Step};
 use rubullet::{JointType, LoadModelFlags, Mode, PhysicsClient};
 use serde::Deserialize;
 

@@ -1,7 +1,7 @@
 <!--
   HopperBulletEnv-v0: a planar one-legged hopper, as pybullet_envs loads it with loadMJCF
   (robot_locomotors.Hopper). Authored for dsp from the model as pybullet loads it (pybullet_data's
-  mjcf/hopper.xml, read back with getDynamicsInfo and getJointInfo); dsp-train/tests/traces_bullet.rs
+  mjcf/hopper.xml, read back with getDynamicsInfo and getJointInfo); dsp-envs/tests/traces_bullet.rs
   checks it against recorded episodes (docs/environments.md).
 
   Coordinates are world coordinates: the bodies have no pos, and each joint sits where its

@@ -58,7 +58,9 @@ pub enum ObsPrecision {
 pub struct EnvSpec {
     /// The reference id, e.g. `Pendulum-v0`.
     pub id: &'static str,
-    pub reference: Reference,
+    /// The implementation this environment reproduces step for step; `None` for a user's own
+    /// environment, which reproduces nothing and is named by its id alone.
+    pub reference: Option<Reference>,
     pub observation_size: usize,
     /// `(low, high)` of each action dimension; actions are clipped to them.
     pub action_bounds: Vec<(f64, f64)>,
@@ -75,11 +77,7 @@ impl EnvSpec {
     /// The id with its reference qualifier where the short id alone means another reference:
     /// `gymnasium-1:MountainCarContinuous-v0`.
     pub fn qualified_id(&self) -> String {
-        if default_reference(self.id) == self.reference {
-            self.id.to_string()
-        } else {
-            format!("{}:{}", self.reference.name(), self.id)
-        }
+        qualified_id(self.id, self.reference)
     }
 
     pub fn action_size(&self) -> usize {
@@ -195,7 +193,8 @@ pub(crate) fn clip(x: f64, low: f64, high: f64) -> f64 {
 #[derive(Clone, Copy)]
 pub struct Registration {
     pub id: &'static str,
-    pub reference: Reference,
+    /// As in [`EnvSpec::reference`].
+    pub reference: Option<Reference>,
     /// The cargo feature the environment needs, if any.
     pub feature: Option<&'static str>,
     make: Option<fn() -> Box<dyn Env>>,
@@ -203,17 +202,13 @@ pub struct Registration {
 
 impl Registration {
     pub fn qualified_id(&self) -> String {
-        if default_reference(self.id) == self.reference {
-            self.id.to_string()
-        } else {
-            format!("{}:{}", self.reference.name(), self.id)
-        }
+        qualified_id(self.id, self.reference)
     }
 
-    /// A registration for an environment defined outside dsp-train, so that the search and
-    /// the evaluators can run it (`id` names it in outputs; `reference` is not meaningful).
+    /// A registration for an environment defined outside this crate, so that the search and
+    /// the evaluators can run it; `id` names it in outputs. It reproduces no reference.
     pub fn custom(id: &'static str, make: fn() -> Box<dyn Env>) -> Registration {
-        Registration { id, reference: Reference::Gym0154, feature: None, make: Some(make) }
+        Registration { id, reference: None, feature: None, make: Some(make) }
     }
 
     /// The environment, or `None` if this build lacks its feature.
@@ -234,8 +229,12 @@ macro_rules! feature_gated {
 
 /// Every built-in environment.
 pub fn registry() -> Vec<Registration> {
-    let always =
-        |id, reference, make: fn() -> Box<dyn Env>| Registration { id, reference, feature: None, make: Some(make) };
+    let always = |id, reference, make: fn() -> Box<dyn Env>| Registration {
+        id,
+        reference: Some(reference),
+        feature: None,
+        make: Some(make),
+    };
     let mut list = vec![
         always("CartPoleContinuous-v0", Reference::Gym0154, || Box::new(CartPoleContinuous::new())),
         always("MountainCarContinuous-v0", Reference::Gym0154, || {
@@ -247,7 +246,7 @@ pub fn registry() -> Vec<Registration> {
         always("Pendulum-v0", Reference::Gym0154, || Box::new(Pendulum::new(Reference::Gym0154))),
         always("Pendulum-v1", Reference::Gymnasium1, || Box::new(Pendulum::new(Reference::Gymnasium1))),
     ];
-    let box2d = |id, reference, make| Registration { id, reference, feature: Some("box2d"), make };
+    let box2d = |id, reference, make| Registration { id, reference: Some(reference), feature: Some("box2d"), make };
     list.extend([
         box2d(
             "LunarLanderContinuous-v2",
@@ -272,7 +271,7 @@ pub fn registry() -> Vec<Registration> {
     ]);
     // The Bullet environments observe as DSO wraps them, with the time feature `1 - t/1000`
     // last; the `-notime` ids are pybullet_envs' own observation.
-    let bullet = |id, make| Registration { id, reference: Reference::Gym0154, feature: Some("bullet"), make };
+    let bullet = |id, make| Registration { id, reference: Some(Reference::Gym0154), feature: Some("bullet"), make };
     list.extend([
         bullet(
             "InvertedPendulumSwingupBulletEnv-v0",
@@ -294,6 +293,14 @@ pub fn registry() -> Vec<Registration> {
         bullet("HopperBulletEnv-v0-notime", feature_gated!("bullet", || Box::new(Hopper::new(TimeFeature::Off)))),
     ]);
     list
+}
+
+/// `id`, qualified by its reference where the short id alone means another one.
+fn qualified_id(id: &str, reference: Option<Reference>) -> String {
+    match reference {
+        Some(r) if r != default_reference(id) => format!("{}:{}", r.name(), id),
+        _ => id.to_string(),
+    }
 }
 
 /// The reference an id means without a qualifier: the paper's where the id is the paper's.
@@ -319,7 +326,7 @@ impl fmt::Display for EnvError {
             }
             EnvError::NeedsFeature { id, feature } => write!(
                 f,
-                "{id} needs the {feature:?} feature: build dsp-train with `--features {feature}` (it builds a C++ engine with cmake)"
+                "{id} needs the {feature:?} feature: build dsp-train (or dsp-envs) with `--features {feature}` (it builds a C++ engine with cmake)"
             ),
         }
     }
@@ -336,7 +343,7 @@ pub fn lookup(id: &str) -> Result<Registration, EnvError> {
         },
         None => (default_reference(id), id),
     };
-    registry().into_iter().find(|r| r.id == name && r.reference == reference).ok_or_else(|| unknown(id))
+    registry().into_iter().find(|r| r.id == name && r.reference == Some(reference)).ok_or_else(|| unknown(id))
 }
 
 /// Makes an environment by id.
@@ -377,7 +384,11 @@ mod tests {
         for registration in registry() {
             let found = lookup(&registration.qualified_id()).unwrap();
             assert_eq!((found.id, found.reference), (registration.id, registration.reference));
-            let qualified = format!("{}:{}", registration.reference.name(), registration.id);
+            let qualified = format!(
+                "{}:{}",
+                registration.reference.expect("every built-in reproduces a reference").name(),
+                registration.id
+            );
             assert_eq!(lookup(&qualified).unwrap().id, registration.id);
         }
         assert!(matches!(lookup("gym-9:Pendulum-v0"), Err(EnvError::Unknown { .. })));

@@ -28,6 +28,8 @@ pub fn velocity_change<R: Real>(three_position: R, force: R) -> R {
 
 pub struct MountainCarContinuous {
     spec: EnvSpec,
+    /// The implementation reproduced (also in `spec`, for users of the trait).
+    reference: Reference,
     /// `[position, velocity]`; in the Gymnasium version float32 values after the first step.
     state: [f64; 2],
     /// Gymnasium: whether the state still is the float64 one `reset` stored.
@@ -43,9 +45,10 @@ impl MountainCarContinuous {
             Reference::Gymnasium1 => ObsPrecision::F32,
         };
         MountainCarContinuous {
+            reference,
             spec: EnvSpec {
                 id: "MountainCarContinuous-v0",
-                reference,
+                reference: Some(reference),
                 observation_size: 2,
                 action_bounds: vec![(-1.0, 1.0)],
                 max_episode_steps: 999,
@@ -78,7 +81,7 @@ impl Env for MountainCarContinuous {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        let reference = self.spec.reference;
+        let reference = self.reference;
         let position = self.initial.get_or(seed, |seed| {
             let mut rng = match reference {
                 Reference::Gym0154 => EnvRng::gym(seed),
@@ -102,7 +105,7 @@ impl Env for MountainCarContinuous {
         // Python's `min(max(a, -1.0), 1.0)`.
         let force = if -1.0 > a { -1.0 } else { a };
         let force = if 1.0 < force { 1.0 } else { force };
-        let three_p = match (self.spec.reference, self.fresh) {
+        let three_p = match (self.reference, self.fresh) {
             (Reference::Gymnasium1, false) => f64::from(3.0f32 * position as f32),
             _ => 3.0 * position,
         };
@@ -114,7 +117,7 @@ impl Env for MountainCarContinuous {
         }
         let terminated = position >= GOAL_POSITION && velocity >= 0.0;
         let reward = if terminated { 100.0 } else { 0.0 } - py_square(a) * 0.1;
-        self.state = match self.spec.reference {
+        self.state = match self.reference {
             Reference::Gym0154 => [position, velocity],
             Reference::Gymnasium1 => [f64::from(position as f32), f64::from(velocity as f32)],
         };

@@ -2,7 +2,7 @@
   InvertedDoublePendulumBulletEnv-v0: a cart on a rail with two poles in a chain, as
   pybullet_envs loads it with loadMJCF (robot_pendula.InvertedDoublePendulum). Authored for dsp
   from the model as pybullet loads it (pybullet_data's mjcf/inverted_double_pendulum.xml, read
-  back with getDynamicsInfo and getJointInfo); dsp-train/tests/traces_bullet.rs checks it against
+  back with getDynamicsInfo and getJointInfo); dsp-envs/tests/traces_bullet.rs checks it against
   recorded episodes (docs/environments.md).
 
   Bullet's MJCF importer reads only geometry, joints, contype/conaffinity, condim and friction;

@@ -40,6 +40,8 @@ const CLOUD_DRAWS: usize = TERRAIN_LENGTH / 20 * (1 + 5 * 2);
 /// The walker, in the paper's (v2) or Gymnasium's (v3) version.
 pub struct BipedalWalker {
     spec: EnvSpec,
+    /// The implementation reproduced (also in `spec`, for users of the trait).
+    reference: Reference,
     episode: Episode,
     starts: SeedCache<Start>,
     lidar: Lidar,
@@ -96,9 +98,10 @@ impl BipedalWalker {
         let start = starts.get_or(0, |seed| Start::draw(reference, seed));
         let episode = Episode::build(&start, lidar);
         BipedalWalker {
+            reference,
             spec: EnvSpec {
                 id,
-                reference,
+                reference: Some(reference),
                 observation_size: 24,
                 action_bounds: vec![(-1.0, 1.0); 4],
                 max_episode_steps: 1600,
@@ -352,7 +355,7 @@ impl Env for BipedalWalker {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        let reference = self.spec.reference;
+        let reference = self.reference;
         let start = self.starts.get_or(seed, |seed| Start::draw(reference, seed));
         self.episode = Episode::build(&start, self.lidar);
         self.time.reset();

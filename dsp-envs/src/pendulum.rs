@@ -17,6 +17,8 @@ pub const L: f64 = 1.0;
 
 pub struct Pendulum {
     spec: EnvSpec,
+    /// The implementation reproduced (also in `spec`, for users of the trait).
+    reference: Reference,
     /// `[theta, theta_dot]`, float64 in both versions.
     state: [f64; 2],
     initial: SeedCache<[f64; 2]>,
@@ -56,9 +58,10 @@ impl Pendulum {
             Reference::Gymnasium1 => ("Pendulum-v1", ObsPrecision::F32),
         };
         Pendulum {
+            reference,
             spec: EnvSpec {
                 id,
-                reference,
+                reference: Some(reference),
                 observation_size: 3,
                 action_bounds: vec![(-MAX_TORQUE, MAX_TORQUE)],
                 max_episode_steps: 200,
@@ -99,7 +102,7 @@ impl Env for Pendulum {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        let reference = self.spec.reference;
+        let reference = self.reference;
         // `uniform(low=-high, high=high)` with `high = [pi, 1]`: theta, then theta_dot.
         self.state = self.initial.get_or(seed, |seed| {
             let mut rng = match reference {
@@ -118,15 +121,14 @@ impl Env for Pendulum {
         let u = clip(action[0], -MAX_TORQUE, MAX_TORQUE);
         let norm = angle_normalize(th);
         let cost = py_square(norm) + 0.1 * py_square(thdot) + 0.001 * py_square(u);
-        self.state = match self.spec.reference {
+        self.state = match self.reference {
             Reference::Gym0154 => {
-                let new_thdot = thdot + angular_acceleration(self.spec.reference, th, u) * DT;
+                let new_thdot = thdot + angular_acceleration(self.reference, th, u) * DT;
                 let new_th = th + new_thdot * DT;
                 [new_th, clip(new_thdot, -MAX_SPEED, MAX_SPEED)]
             }
             Reference::Gymnasium1 => {
-                let new_thdot =
-                    clip(thdot + angular_acceleration(self.spec.reference, th, u) * DT, -MAX_SPEED, MAX_SPEED);
+                let new_thdot = clip(thdot + angular_acceleration(self.reference, th, u) * DT, -MAX_SPEED, MAX_SPEED);
                 [th + new_thdot * DT, new_thdot]
             }
         };

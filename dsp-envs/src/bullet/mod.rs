@@ -82,14 +82,14 @@ struct Model {
 
 const SWINGUP_MODEL: Model = Model {
     file_name: "inverted_pendulum_swingup.xml",
-    text: include_str!("../../../models/inverted_pendulum_swingup.xml"),
+    text: include_str!("../../models/inverted_pendulum_swingup.xml"),
 };
 const DOUBLE_PENDULUM_MODEL: Model = Model {
     file_name: "inverted_double_pendulum.xml",
-    text: include_str!("../../../models/inverted_double_pendulum.xml"),
+    text: include_str!("../../models/inverted_double_pendulum.xml"),
 };
-const HOPPER_MODEL: Model = Model { file_name: "hopper.xml", text: include_str!("../../../models/hopper.xml") };
-const FLOOR_MODEL: Model = Model { file_name: "floor.sdf", text: include_str!("../../../models/floor.sdf") };
+const HOPPER_MODEL: Model = Model { file_name: "hopper.xml", text: include_str!("../../models/hopper.xml") };
+const FLOOR_MODEL: Model = Model { file_name: "floor.sdf", text: include_str!("../../models/floor.sdf") };
 
 /// What an environment's world holds besides the robot.
 #[derive(Clone, Copy)]

@@ -1,0 +1,170 @@
+//! A whole search: every round of the anchoring algorithm ([`super::anchoring`]; one round for a
+//! single-action environment), then constant optimization and the held-out evaluation of the
+//! final policy. This is the one round loop: the command line, the tests and the bench all
+//! drive it, each through a [`Host`] of its own.
+//!
+//! The loop resumes anywhere: after any finished round from the round records alone, within a
+//! round from the states its host saved, and after the last round with only the final steps
+//! left. The host decides where states and records are kept and how progress is shown; the
+//! loop decides what runs.
+
+use std::time::Instant;
+
+use dsp_codegen::PolicyFile;
+
+use super::anchoring::{Plan, RoundRecord};
+use super::run::{Observer, RunState, Scored};
+use super::{Finished, RoundResult, Search, SearchError, evaluation_of};
+use crate::config::SearchConfig;
+use crate::env::{EnvSpec, Registration};
+
+/// What surrounds a search: it keeps the state, shows the progress and asks to stop. As an
+/// [`Observer`] it watches the runs of the round in progress and the steps after the last.
+pub trait Host: Observer {
+    /// Round `k` (from 0) of `rounds` is about to run `search`, starting from `states`.
+    fn round_started(&mut self, _k: usize, _rounds: usize, _search: &Search, _states: &[RunState]) {}
+
+    /// The states round `k` stopped at last time, to continue from; `None` to start afresh.
+    fn saved_states(&mut self, k: usize, search: &Search) -> Result<Option<Vec<RunState>>, SearchError>;
+
+    /// Round `k`'s runs ended, done or stopped, at `states`: keep them.
+    fn runs_ended(&mut self, k: usize, search: &Search, states: &[RunState]) -> Result<(), SearchError>;
+
+    /// Round `k` is done and recorded; `records` holds every finished round, its own last.
+    fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError>;
+
+    /// The constant optimization and held-out evaluation of the final policy start.
+    fn finishing(&mut self) {}
+}
+
+/// How a search ended.
+pub enum Outcome {
+    /// Every dimension symbolic, constants optimized, held-out evaluated: the policy, with
+    /// every round and the wall time in its provenance.
+    Finished(Box<Finished>),
+    /// The plan leaves a dimension on the anchor, so the result is the last round's hybrid,
+    /// in the last record.
+    Hybrid,
+    /// The host asked to stop.
+    Stopped(Box<Stopped>),
+}
+
+/// Where a stopped search stood.
+pub struct Stopped {
+    /// The round (from 0; the number of rounds if it stopped in the final steps).
+    pub round: usize,
+    /// The dimension that round searches (from 0).
+    pub dim: usize,
+    /// The round's best expression so far, as scored and as text.
+    pub best: Scored,
+    pub expr: String,
+    /// The policy it completes, if every other dimension is an expression.
+    pub policy: Option<PolicyFile>,
+}
+
+/// A configured search over every round of a plan.
+pub struct Rounds {
+    pub registration: Registration,
+    pub spec: EnvSpec,
+    pub config: SearchConfig,
+    pub plan: Plan,
+}
+
+impl Rounds {
+    /// The search of round `k`, after the rounds `done` (at least the `k` before it).
+    pub fn round(&self, k: usize, done: &[RoundRecord]) -> Result<Search, SearchError> {
+        let dim = *self.plan.rounds.get(k).ok_or_else(|| SearchError(format!("the plan has no round {}", k + 1)))?;
+        let frame = self.plan.after(&done[..k.min(done.len())]).map_err(SearchError)?;
+        Search::round(self.registration, self.config.clone(), frame, dim)
+    }
+
+    /// Runs (or continues) the search whose finished rounds are `records`.
+    pub fn run(&self, mut records: Vec<RoundRecord>, host: &mut dyn Host) -> Result<Outcome, SearchError> {
+        let n = self.plan.rounds.len();
+        self.plan.after(&records).map_err(SearchError)?;
+        // Every round is recorded, the last one too; a search resumed after its last round
+        // has only the final steps left.
+        let first = records.len().min(n - 1);
+        for k in first..n {
+            let search = self.round(k, &records)?;
+            let mut states = match host.saved_states(k, &search)? {
+                Some(states) if states.len() == self.config.restarts => states,
+                Some(states) => {
+                    return Err(SearchError(format!(
+                        "round {}: the saved states have {} restarts, the config {}",
+                        k + 1,
+                        states.len(),
+                        self.config.restarts
+                    )));
+                }
+                None => search.initial_states(),
+            };
+            // A resumed round's wall time includes what it spent before the interruption:
+            // restarts run in lockstep, so each one's logged time is the round's.
+            let spent_before = states.iter().filter_map(|s| s.log.last()).map(|l| l.seconds).fold(0.0, f64::max);
+            let started = Instant::now();
+            host.round_started(k, n, &search, &states);
+            search.run(&mut states, &*host);
+            host.runs_ended(k, &search, &states)?;
+            let (_, best) = search
+                .best(&states)
+                .ok_or_else(|| SearchError("stopped before any expression was evaluated".into()))?;
+            if host.should_stop() {
+                return Ok(stopped(k, &search, best));
+            }
+            if k == records.len() {
+                // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
+                let result = search.round_result(&states)?;
+                records.push(RoundRecord {
+                    round: k + 1,
+                    dim: search.dim + 1,
+                    expr: dsp_codegen::infix::print(&result.expr),
+                    prefix: result.expr.prefix_strings(),
+                    train_reward: result.found.reward,
+                    restart: result.restart,
+                    policy: result.hybrid.describe(),
+                    heldout: evaluation_of(&result.heldout, &self.config),
+                    wall_seconds: tenths(spent_before + started.elapsed().as_secs_f64()),
+                });
+                host.round_recorded(&records, &result)?;
+            }
+            if k + 1 < n {
+                continue;
+            }
+            if !self.plan.ends_symbolic() {
+                return Ok(Outcome::Hybrid);
+            }
+            let started = Instant::now();
+            host.finishing();
+            let Some(mut finished) = search.finish_observed(&states, &*host)? else {
+                return Ok(stopped(n, &search, best));
+            };
+            if let Some(p) = finished.policy.provenance.as_mut() {
+                // Every round's search and held-out evaluation, then these final steps.
+                let wall = records.iter().map(|r| r.wall_seconds).sum::<f64>() + started.elapsed().as_secs_f64();
+                p.extra.insert("wall_seconds".into(), serde_json::json!(tenths(wall)));
+                if self.spec.action_size() > 1 {
+                    let rounds = serde_json::to_value(&records).map_err(|e| SearchError(e.to_string()))?;
+                    p.extra.insert("anchoring_rounds".into(), rounds);
+                }
+            }
+            return Ok(Outcome::Finished(Box::new(finished)));
+        }
+        unreachable!("a plan has at least one round, and its last round returns")
+    }
+}
+
+fn stopped(round: usize, search: &Search, best: &Scored) -> Outcome {
+    Outcome::Stopped(Box::new(Stopped {
+        round,
+        dim: search.dim,
+        best: best.clone(),
+        expr: dsp_codegen::infix::print(&search.library.expr(&best.tokens)),
+        policy: search.policy(&best.tokens),
+    }))
+}
+
+/// Seconds to a tenth, as the records keep them.
+fn tenths(seconds: f64) -> f64 {
+    (seconds * 10.0).round() / 10.0
+}
