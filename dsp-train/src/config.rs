@@ -3,13 +3,16 @@
 //!
 //! A config file (JSON) holds any subset of these fields; unknown keys are errors, named by
 //! their JSON path.
+//!
+//! A leaf of the crate: it imports none of the crate's modules, and the search, the anchoring
+//! rounds and the binary all read their settings from here.
 
+use std::collections::BTreeMap;
+
+use dsp_codegen::{Expr, Term};
+use dsp_envs::EnvSpec;
+use dsp_runtime::Op;
 use serde::{Deserialize, Serialize};
-
-use crate::env::EnvSpec;
-use crate::search::anchoring::AnchoringConfig;
-use crate::search::library::Library;
-use crate::search::prior::{PriorConfig, SoftLength};
 
 /// Everything that determines a search, given the environment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -186,6 +189,48 @@ impl SearchConfig {
         c
     }
 
+    /// A new search's configuration, resolved in one place: the defaults for `env_id`, then the
+    /// config file's fields (`file`: its name, for messages, and its text), then the flags.
+    /// Check the result with [`SearchConfig::validate_for`] before using it.
+    pub fn resolve(env_id: &str, file: Option<(&str, &str)>, flags: &Overrides) -> Result<SearchConfig, ConfigError> {
+        let mut config = SearchConfig::for_env(env_id);
+        if let Some((name, text)) = file {
+            config = config.merge_json(text).map_err(|e| bad(&format!("{name}: {}", e.path), e.message))?;
+        }
+        if let Some(seed) = flags.seed {
+            config.seed = seed;
+        }
+        if let Some(budget) = flags.budget {
+            config.budget = budget;
+        }
+        if let Some(restarts) = flags.restarts {
+            config.restarts = restarts;
+        }
+        if flags.no_constant_optimization {
+            config.constant_optimization.enabled = false;
+        }
+        if let Some(anchor) = &flags.anchor {
+            config.anchoring.anchor = anchor.clone();
+        }
+        if let Some(order) = &flags.order {
+            config.anchoring.order = order
+                .split(',')
+                .map(|d| {
+                    d.trim().parse::<usize>().map_err(|_| bad("--order", format!("{d:?} is not a dimension number")))
+                })
+                .collect::<Result<_, _>>()?;
+        }
+        for fix in &flags.fix {
+            let (dim, value) = fix
+                .split_once('=')
+                .ok_or_else(|| bad("--fix", format!("{}: expected DIM=EXPR|anchor|zero", excerpt(fix))))?;
+            let dim: usize =
+                dim.trim().parse().map_err(|_| bad("--fix", format!("{dim:?} is not a dimension number")))?;
+            config.anchoring.fixed.insert(dim, value.trim().to_string());
+        }
+        Ok(config)
+    }
+
     /// Reads a config file's JSON over `self`: the fields it has replace the current ones.
     pub fn merge_json(&self, text: &str) -> Result<SearchConfig, ConfigError> {
         let mut base = serde_json::to_value(self).map_err(|e| bad(".", e.to_string()))?;
@@ -234,7 +279,9 @@ impl SearchConfig {
         if self.library.constants.len() > LIMITS.constants {
             return Err(bad("library.constants", format!("at most {} constants", LIMITS.constants)));
         }
-        Library::new(&self.library.ops, &self.library.constants, 1).map_err(|e| bad("library", e.to_string()))?;
+        if let Some(problem) = library_problem(&self.library.ops, &self.library.constants, 1) {
+            return Err(bad("library", problem));
+        }
         if self.seed.checked_add(self.restarts as u64 - 1).is_none() {
             return Err(bad("seed", format!("{}: restart k uses seed + k, which passes 2^64 - 1", self.seed)));
         }
@@ -303,11 +350,15 @@ impl SearchConfig {
         Ok(())
     }
 
-    /// [`SearchConfig::validate`], and the library with the environment's inputs.
-    pub fn validate_for(&self, spec: &EnvSpec) -> Result<(), ConfigError> {
+    /// [`SearchConfig::validate`], and what depends on the environment: the library over its
+    /// inputs, and the anchoring rounds over its action dimensions (`has_anchor`: whether the
+    /// search has an anchor network).
+    pub fn validate_for(&self, spec: &EnvSpec, has_anchor: bool) -> Result<(), ConfigError> {
         self.validate()?;
-        Library::new(&self.library.ops, &self.library.constants, spec.observation_size)
-            .map_err(|e| bad("library", e.to_string()))?;
+        if let Some(problem) = library_problem(&self.library.ops, &self.library.constants, spec.observation_size) {
+            return Err(bad("library", problem));
+        }
+        self.anchoring.resolve(spec, has_anchor)?;
         Ok(())
     }
 
@@ -320,6 +371,202 @@ impl SearchConfig {
     pub fn iterations(&self) -> usize {
         self.budget / self.batch_size
     }
+}
+
+/// How a multi-action search is organized (the `anchoring` block of the config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AnchoringConfig {
+    /// `builtin` (the shipped anchor for the environment), `none` (unsearched dimensions are
+    /// zero), or the name of an anchor file in the search directory (the binary copies the
+    /// user's file there, so a resumed search uses the same network).
+    pub anchor: String,
+    /// Action dimensions (from 1) in the order they are searched; empty: every dimension not
+    /// fixed, in ascending order.
+    pub order: Vec<usize>,
+    /// Dimensions (from 1) fixed beforehand: `anchor`, `zero`, or an infix expression.
+    pub fixed: BTreeMap<usize, String>,
+}
+
+impl Default for AnchoringConfig {
+    fn default() -> Self {
+        AnchoringConfig { anchor: "builtin".into(), order: Vec::new(), fixed: BTreeMap::new() }
+    }
+}
+
+/// The soft length prior: binary tokens after position `loc`, and terminals before it, get
+/// `-(i - loc)^2 / (2 sigma^2)` at position `i` (1-based).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SoftLength {
+    pub loc: f64,
+    /// sigma^2.
+    pub variance: f64,
+    /// Penalize terminals only where one would complete the expression (the reference code's
+    /// rule), instead of every terminal before `loc` (the paper's text).
+    pub terminal_only_when_completing: bool,
+}
+
+/// Which priors and constraints apply, with their parameters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorConfig {
+    /// Add -log(n_k) to every token of arity k (n_k tokens of that arity).
+    pub uniform_arity: bool,
+    pub soft_length: Option<SoftLength>,
+    /// Expressions have `min_length..=max_length` tokens.
+    pub min_length: usize,
+    pub max_length: usize,
+    /// The child of a unary op is not its inverse (no `log(exp(x))`).
+    pub no_inverse_child: bool,
+    /// No trigonometric op below another (`sin(1 + cos(x))`).
+    pub no_nested_trig: bool,
+    /// At least one input: no constant may complete an expression without one.
+    pub require_input: bool,
+}
+
+/// A dimension fixed beforehand, as [`AnchoringConfig::fixed`] gives it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Fixed {
+    Anchor,
+    /// An expression; `zero` is the constant 0, so that the policy stays fully symbolic.
+    Expr(Expr),
+}
+
+/// The rounds an [`AnchoringConfig`] asks for in an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RoundOrder {
+    /// The dimension (from 0) searched in each round.
+    pub rounds: Vec<usize>,
+    /// Per dimension, what it is fixed to beforehand, if anything.
+    pub fixed: Vec<Option<Fixed>>,
+}
+
+fn bad_anchoring(path: &str, message: impl Into<String>) -> ConfigError {
+    bad(&format!("anchoring.{path}"), message)
+}
+
+impl AnchoringConfig {
+    /// The rounds and fixed dimensions for `spec`, checked: dimensions in range, each searched
+    /// once or fixed, fixed expressions valid, `anchor` only where the search has one.
+    pub fn resolve(&self, spec: &EnvSpec, has_anchor: bool) -> Result<RoundOrder, ConfigError> {
+        let config = self;
+        let n = spec.action_size();
+        let mut sources: Vec<Option<Fixed>> = vec![None; n];
+        for (&dim, text) in &config.fixed {
+            if dim == 0 || dim > n {
+                return Err(bad_anchoring(
+                    "fixed",
+                    format!("dimension {dim}: {} has dimensions 1 to {n}", spec.qualified_id()),
+                ));
+            }
+            let source = match text.trim() {
+                "anchor" if !has_anchor => {
+                    return Err(bad_anchoring(
+                        &format!("fixed.{dim}"),
+                        "fixed to the anchor, but the search has no anchor",
+                    ));
+                }
+                "anchor" => Fixed::Anchor,
+                // As an expression, so that the final policy stays fully symbolic.
+                "zero" => Fixed::Expr(
+                    Expr::new(vec![Term::Const(0.0)], spec.observation_size)
+                        .map_err(|e| bad_anchoring("fixed", e.to_string()))?,
+                ),
+                expr => Fixed::Expr(
+                    dsp_codegen::infix::parse(expr, spec.observation_size)
+                        .map_err(|e| bad_anchoring(&format!("fixed.{dim}"), format!("{expr:?}: {e}")))?,
+                ),
+            };
+            sources[dim - 1] = Some(source);
+        }
+        let rounds: Vec<usize> = if config.order.is_empty() {
+            (0..n).filter(|d| sources[*d].is_none()).collect()
+        } else {
+            let mut seen = vec![false; n];
+            for &dim in &config.order {
+                if dim == 0 || dim > n {
+                    return Err(bad_anchoring(
+                        "order",
+                        format!("dimension {dim}: {} has dimensions 1 to {n}", spec.qualified_id()),
+                    ));
+                }
+                if config.fixed.contains_key(&dim) {
+                    return Err(bad_anchoring("order", format!("dimension {dim} is fixed, so it is not searched")));
+                }
+                if std::mem::replace(&mut seen[dim - 1], true) {
+                    return Err(bad_anchoring("order", format!("dimension {dim} appears twice")));
+                }
+            }
+            if let Some(missing) = (0..n).find(|d| !seen[*d] && sources[*d].is_none()) {
+                return Err(bad_anchoring(
+                    "order",
+                    format!("dimension {} is neither searched nor fixed: add it to the order or fix it", missing + 1),
+                ));
+            }
+            config.order.iter().map(|d| d - 1).collect()
+        };
+        if rounds.is_empty() {
+            return Err(bad_anchoring("fixed", "every dimension is fixed: there is nothing to search"));
+        }
+        Ok(RoundOrder { rounds, fixed: sources })
+    }
+}
+
+/// What the command line may set over the defaults and the config file.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Overrides {
+    pub seed: Option<u64>,
+    pub budget: Option<usize>,
+    pub restarts: Option<usize>,
+    pub no_constant_optimization: bool,
+    /// `builtin`, `none`, or the name of the anchor file in the search directory.
+    pub anchor: Option<String>,
+    /// Dimensions in search order, `2,1,3`.
+    pub order: Option<String>,
+    /// Dimensions fixed beforehand, each `DIM=EXPR|anchor|zero`.
+    pub fix: Vec<String>,
+}
+
+/// The start of user text, for a message.
+fn excerpt(text: &str) -> String {
+    let head: String = text.chars().take(60).collect();
+    if head.len() < text.len() { format!("{head:?}...") } else { format!("{head:?}") }
+}
+
+/// What is wrong with the library `ops` and `consts` over `n_inputs` inputs, if anything: the
+/// one check, which [`crate::search::library::Library::new`] relies on too.
+pub fn library_problem(ops: &[String], consts: &[f64], n_inputs: usize) -> Option<String> {
+    let mut seen = Vec::new();
+    for name in ops {
+        let Some(op) = Op::from_name(name) else {
+            let known: Vec<&str> = Op::ALL.iter().map(|o| o.name()).collect();
+            return Some(format!("unknown op {name:?}; known: {}", known.join(", ")));
+        };
+        if seen.contains(&op) {
+            return Some(format!("op {name:?} is listed twice"));
+        }
+        seen.push(op);
+    }
+    for &c in consts {
+        if !c.is_finite() {
+            return Some(format!("constant {c} is not finite"));
+        }
+        if consts.iter().filter(|&&d| d.to_bits() == c.to_bits()).count() > 1 {
+            return Some(format!("constant {c} is listed twice"));
+        }
+    }
+    if n_inputs == 0 || n_inputs > 255 {
+        return Some(format!("{n_inputs} inputs: a library has 1 to 255"));
+    }
+    if seen.iter().all(|op| op.arity() == 0) {
+        return Some("the library has no operator".into());
+    }
+    let tokens = ops.len() + consts.len() + n_inputs;
+    if tokens > 250 {
+        return Some(format!("{tokens} tokens: a library has at most 250"));
+    }
+    None
 }
 
 /// The largest counts a configuration may give.

@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use clap::Args;
 use dsp_train::anchor::MlpAnchor;
-use dsp_train::config::SearchConfig;
+use dsp_train::config::{Overrides, SearchConfig};
 use dsp_train::env;
 use dsp_train::search::anchoring::{self, Plan, RoundRecord};
 use dsp_train::search::library::Library;
@@ -96,49 +96,35 @@ struct Setup {
 fn new_search(args: &SearchArgs) -> Result<Setup, String> {
     let env_id = args.env.clone().unwrap_or_default();
     env::lookup(&env_id).map_err(|e| e.to_string())?;
-    let mut config = SearchConfig::for_env(&env_id);
-    if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        config = config.merge_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    }
-    if let Some(seed) = args.seed {
-        config.seed = seed;
-    }
-    if let Some(budget) = args.budget {
-        config.budget = budget;
-    }
-    if let Some(restarts) = args.restarts {
-        config.restarts = restarts;
-    }
-    if args.no_constant_optimization {
-        config.constant_optimization.enabled = false;
-    }
+    let file = match &args.config {
+        Some(path) => Some((
+            path.display().to_string(),
+            std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?,
+        )),
+        None => None,
+    };
     let mut anchor_file = None;
-    match args.anchor.as_deref() {
-        None => {}
-        Some(choice @ ("builtin" | "none")) => config.anchoring.anchor = choice.to_string(),
+    let anchor = match args.anchor.as_deref() {
+        None => None,
+        Some(choice @ ("builtin" | "none")) => Some(choice.to_string()),
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|e| format!("--anchor {path}: {e}"))?;
             MlpAnchor::from_json(&text).map_err(|e| format!("--anchor {path}: {e}"))?;
-            config.anchoring.anchor = files::ANCHOR_FILE.to_string();
             anchor_file = Some(text);
+            Some(files::ANCHOR_FILE.to_string())
         }
-    }
-    if let Some(order) = &args.order {
-        config.anchoring.order = order
-            .split(',')
-            .map(|d| {
-                d.trim().parse::<usize>().map_err(|_| format!("--order {order:?}: {d:?} is not a dimension number"))
-            })
-            .collect::<Result<_, _>>()?;
-    }
-    for fix in &args.fix {
-        let shown = dsp_cli::excerpt(fix, dsp_cli::EXCERPT_CHARS);
-        let (dim, value) =
-            fix.split_once('=').ok_or_else(|| format!("--fix {shown}: expected DIM=EXPR|anchor|zero"))?;
-        let dim: usize = dim.trim().parse().map_err(|_| format!("--fix {shown}: {dim:?} is not a dimension number"))?;
-        config.anchoring.fixed.insert(dim, value.trim().to_string());
-    }
+    };
+    let flags = Overrides {
+        seed: args.seed,
+        budget: args.budget,
+        restarts: args.restarts,
+        no_constant_optimization: args.no_constant_optimization,
+        anchor,
+        order: args.order.clone(),
+        fix: args.fix.clone(),
+    };
+    let config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)
+        .map_err(|e| e.to_string())?;
     let out = args.out.clone().unwrap_or_default();
     let occupants = files::occupants(&out)?;
     if !occupants.is_empty() && !args.force {
@@ -195,7 +181,8 @@ pub fn run(args: SearchArgs) -> CommandResult {
     let Setup { env_id, out, mut config, anchor_file, resuming, write_config } = setup;
     let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
     let spec = env::make(&env_id).map_err(|e| e.to_string())?.spec().clone();
-    config.validate_for(&spec).map_err(|e| format!("config: {e}"))?;
+
+    config.validate().map_err(|e| format!("config: {e}"))?;
     let iterations = config.iterations();
     if config.budget % config.batch_size != 0 {
         eprintln!(
@@ -208,6 +195,7 @@ pub fn run(args: SearchArgs) -> CommandResult {
     }
     let pool = thread_pool(args.threads)?;
     let anchor = load_anchor(&config.anchoring.anchor, anchor_file.as_deref(), &spec, &out)?;
+    config.validate_for(&spec, anchor.is_some()).map_err(|e| format!("config: {e}"))?;
     let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
     let fingerprint = files::fingerprint(&spec.qualified_id(), &config);
     let n_rounds = plan.rounds.len();

@@ -9,37 +9,17 @@
 //! rounds and, given the rounds done so far ([`RoundRecord`]), the frame of the next one: so a
 //! search resumes after any round from its records alone.
 
-use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use dsp_codegen::{Evaluation, Expr, Term};
 use serde::{Deserialize, Serialize};
 
 use crate::anchor::MlpAnchor;
-use crate::config::ConfigError;
+use crate::config::{ConfigError, Fixed};
 use crate::env::EnvSpec;
 use crate::hybrid::{Hybrid, Source};
 
-/// How a multi-action search is organized (the `anchoring` block of the config).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AnchoringConfig {
-    /// `builtin` (the shipped anchor for the environment), `none` (unsearched dimensions are
-    /// zero), or the name of an anchor file in the search directory (the binary copies the
-    /// user's file there, so a resumed search uses the same network).
-    pub anchor: String,
-    /// Action dimensions (from 1) in the order they are searched; empty: every dimension not
-    /// fixed, in ascending order.
-    pub order: Vec<usize>,
-    /// Dimensions (from 1) fixed beforehand: `anchor`, `zero`, or an infix expression.
-    pub fixed: BTreeMap<usize, String>,
-}
-
-impl Default for AnchoringConfig {
-    fn default() -> Self {
-        AnchoringConfig { anchor: "builtin".into(), order: Vec::new(), fixed: BTreeMap::new() }
-    }
-}
+pub use crate::config::AnchoringConfig;
 
 fn bad(path: &str, message: impl Into<String>) -> ConfigError {
     ConfigError { path: format!("anchoring.{path}"), message: message.into() }
@@ -96,61 +76,21 @@ pub struct Plan {
 impl Plan {
     /// The plan for `spec` under `config`, with `anchor` (`None` for `anchor: none`).
     pub fn new(spec: &EnvSpec, config: &AnchoringConfig, anchor: Option<Arc<MlpAnchor>>) -> Result<Plan, ConfigError> {
-        let n = spec.action_size();
         if let Some(a) = &anchor {
             a.check_fits(spec).map_err(|e| bad("anchor", e.to_string()))?;
         }
-        let mut sources: Vec<Option<Source>> = vec![None; n];
-        for (&dim, text) in &config.fixed {
-            if dim == 0 || dim > n {
-                return Err(bad("fixed", format!("dimension {dim}: {} has dimensions 1 to {n}", spec.qualified_id())));
-            }
-            let source = match text.trim() {
-                "anchor" if anchor.is_none() => {
-                    return Err(bad(&format!("fixed.{dim}"), "fixed to the anchor, but the search has no anchor"));
-                }
-                "anchor" => Source::Anchor,
-                // As an expression, so that the final policy stays fully symbolic.
-                "zero" => Source::Expr(
-                    Expr::new(vec![Term::Const(0.0)], spec.observation_size)
-                        .map_err(|e| bad("fixed", e.to_string()))?,
-                ),
-                expr => Source::Expr(
-                    dsp_codegen::infix::parse(expr, spec.observation_size)
-                        .map_err(|e| bad(&format!("fixed.{dim}"), format!("{expr:?}: {e}")))?,
-                ),
-            };
-            sources[dim - 1] = Some(source);
-        }
-        let rounds: Vec<usize> = if config.order.is_empty() {
-            (0..n).filter(|d| sources[*d].is_none()).collect()
-        } else {
-            let mut seen = vec![false; n];
-            for &dim in &config.order {
-                if dim == 0 || dim > n {
-                    return Err(bad(
-                        "order",
-                        format!("dimension {dim}: {} has dimensions 1 to {n}", spec.qualified_id()),
-                    ));
-                }
-                if config.fixed.contains_key(&dim) {
-                    return Err(bad("order", format!("dimension {dim} is fixed, so it is not searched")));
-                }
-                if std::mem::replace(&mut seen[dim - 1], true) {
-                    return Err(bad("order", format!("dimension {dim} appears twice")));
-                }
-            }
-            if let Some(missing) = (0..n).find(|d| !seen[*d] && sources[*d].is_none()) {
-                return Err(bad(
-                    "order",
-                    format!("dimension {} is neither searched nor fixed: add it to the order or fix it", missing + 1),
-                ));
-            }
-            config.order.iter().map(|d| d - 1).collect()
-        };
-        if rounds.is_empty() {
-            return Err(bad("fixed", "every dimension is fixed: there is nothing to search"));
-        }
+        let order = config.resolve(spec, anchor.is_some())?;
+        let sources: Vec<Option<Source>> = order
+            .fixed
+            .into_iter()
+            .map(|f| {
+                f.map(|f| match f {
+                    Fixed::Anchor => Source::Anchor,
+                    Fixed::Expr(e) => Source::Expr(e),
+                })
+            })
+            .collect();
+        let rounds = order.rounds;
         let unsearched = if anchor.is_some() { Source::Anchor } else { Source::Zero };
         let start = Hybrid {
             observation_size: spec.observation_size,

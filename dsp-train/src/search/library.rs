@@ -52,36 +52,13 @@ impl std::error::Error for LibraryError {}
 impl Library {
     /// A library from op names and constant values, plus inputs `s1..s{n_inputs}`.
     pub fn new(ops: &[String], consts: &[f64], n_inputs: usize) -> Result<Library, LibraryError> {
-        let mut tokens = Vec::new();
-        for name in ops {
-            let op = Op::from_name(name).ok_or_else(|| {
-                let known: Vec<&str> = Op::ALL.iter().map(|o| o.name()).collect();
-                LibraryError(format!("unknown op {name:?}; known: {}", known.join(", ")))
-            })?;
-            if tokens.contains(&LibraryToken::Op(op)) {
-                return Err(LibraryError(format!("op {name:?} is listed twice")));
-            }
-            tokens.push(LibraryToken::Op(op));
+        if let Some(problem) = crate::config::library_problem(ops, consts, n_inputs) {
+            return Err(LibraryError(problem));
         }
-        for &c in consts {
-            if !c.is_finite() {
-                return Err(LibraryError(format!("constant {c} is not finite")));
-            }
-            if consts.iter().filter(|&&d| d.to_bits() == c.to_bits()).count() > 1 {
-                return Err(LibraryError(format!("constant {c} is listed twice")));
-            }
-            tokens.push(LibraryToken::Const(c));
-        }
-        if n_inputs == 0 || n_inputs > 255 {
-            return Err(LibraryError(format!("{n_inputs} inputs: a library has 1 to 255")));
-        }
-        tokens.extend((0..n_inputs).map(|i| LibraryToken::Input(i as u8)));
-        if !tokens.iter().any(|t| t.arity() > 0) {
-            return Err(LibraryError("the library has no operator".into()));
-        }
-        if tokens.len() > 250 {
-            return Err(LibraryError(format!("{} tokens: a library has at most 250", tokens.len())));
-        }
+        let ops = ops.iter().filter_map(|name| Op::from_name(name)).map(LibraryToken::Op);
+        let consts_tokens = consts.iter().map(|&c| LibraryToken::Const(c));
+        let inputs = (0..n_inputs).map(|i| LibraryToken::Input(i as u8));
+        let tokens = ops.chain(consts_tokens).chain(inputs).collect();
         Ok(Library { tokens, consts: consts.to_vec(), n_inputs })
     }
 

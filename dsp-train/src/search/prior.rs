@@ -6,36 +6,7 @@ use dsp_runtime::Op;
 
 use super::library::{Library, LibraryToken};
 
-/// The soft length prior: binary tokens after position `loc`, and terminals before it, get
-/// `-(i - loc)^2 / (2 sigma^2)` at position `i` (1-based).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SoftLength {
-    pub loc: f64,
-    /// sigma^2.
-    pub variance: f64,
-    /// Penalize terminals only where one would complete the expression (the reference code's
-    /// rule), instead of every terminal before `loc` (the paper's text).
-    pub terminal_only_when_completing: bool,
-}
-
-/// Which priors and constraints apply, with their parameters.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PriorConfig {
-    /// Add -log(n_k) to every token of arity k (n_k tokens of that arity).
-    pub uniform_arity: bool,
-    pub soft_length: Option<SoftLength>,
-    /// Expressions have `min_length..=max_length` tokens.
-    pub min_length: usize,
-    pub max_length: usize,
-    /// The child of a unary op is not its inverse (no `log(exp(x))`).
-    pub no_inverse_child: bool,
-    /// No trigonometric op below another (`sin(1 + cos(x))`).
-    pub no_nested_trig: bool,
-    /// At least one input: no constant may complete an expression without one.
-    pub require_input: bool,
-}
+pub use crate::config::{PriorConfig, SoftLength};
 
 /// The inverse of a unary op, if the library has a name for it.
 pub fn inverse(op: Op) -> Option<Op> {
