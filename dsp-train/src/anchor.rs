@@ -10,16 +10,31 @@ use serde::Deserialize;
 use crate::env::EnvSpec;
 
 /// Why an anchor file could not be used.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct AnchorError(pub String);
-
-impl std::fmt::Display for AnchorError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, thiserror::Error)]
+pub enum AnchorError {
+    #[error("not a dsp-anchor-mlp/1 file: {0}")]
+    NotJson(#[source] serde_json::Error),
+    #[error("format {0:?}: expected \"dsp-anchor-mlp/1\"")]
+    Format(String),
+    /// A feature of the format this loader does not implement: a field, with its value.
+    #[error("{field}{value} is not supported")]
+    Unsupported { field: &'static str, value: String },
+    /// A layer's content, at `layers[layer]`.
+    #[error("layers[{layer}]{problem}")]
+    Layer { layer: usize, problem: String },
+    #[error("the last layer has {outputs} outputs and the bounds {bounds}, for act_dim {act_dim}")]
+    Output { outputs: usize, bounds: usize, act_dim: usize },
+    /// The anchor does not fit the environment it is used in.
+    #[error("the anchor (trained on {trained_on}) {reads_or_writes} {count} {what}; {env} has {env_count}")]
+    DoesNotFit {
+        trained_on: String,
+        reads_or_writes: &'static str,
+        count: usize,
+        what: &'static str,
+        env: String,
+        env_count: usize,
+    },
 }
-
-impl std::error::Error for AnchorError {}
 
 #[derive(Deserialize)]
 struct MlpFile {
@@ -108,16 +123,18 @@ pub struct MlpAnchor {
 impl MlpAnchor {
     /// Reads and checks a `dsp-anchor-mlp/1` document.
     pub fn from_json(text: &str) -> Result<MlpAnchor, AnchorError> {
-        let file: MlpFile =
-            serde_json::from_str(text).map_err(|e| AnchorError(format!("not a dsp-anchor-mlp/1 file: {e}")))?;
+        let file: MlpFile = serde_json::from_str(text).map_err(AnchorError::NotJson)?;
         if file.format != "dsp-anchor-mlp/1" {
-            return Err(AnchorError(format!("format {:?}: expected \"dsp-anchor-mlp/1\"", file.format)));
+            return Err(AnchorError::Format(file.format));
         }
         if file.obs_normalization.as_ref().is_some_and(|v| !v.is_null()) {
-            return Err(AnchorError("obs_normalization is not supported (no anchor uses it)".into()));
+            return Err(AnchorError::Unsupported { field: "obs_normalization", value: String::new() });
         }
         if file.output.squash != "tanh" {
-            return Err(AnchorError(format!("output.squash {:?}: only \"tanh\" is supported", file.output.squash)));
+            return Err(AnchorError::Unsupported {
+                field: "output.squash",
+                value: format!(" {:?}", file.output.squash),
+            });
         }
         // `obs_dim` is the network's input width, the time feature included.
         let mut inputs = file.obs_dim;
@@ -127,33 +144,40 @@ impl MlpAnchor {
                 "relu" => true,
                 "linear" => false,
                 other => {
-                    return Err(AnchorError(format!(
-                        "layers[{k}].activation {other:?}: expected \"relu\" or \"linear\""
-                    )));
+                    return Err(AnchorError::Layer {
+                        layer: k,
+                        problem: format!(".activation {other:?}: expected \"relu\" or \"linear\""),
+                    });
                 }
             };
             let outputs = layer.bias.len();
             let weight: Vec<f64> = match (&layer.weight, &layer.weight_f32) {
                 (Some(rows), None) => {
                     if rows.iter().any(|row| row.len() != inputs) || rows.len() != outputs {
-                        return Err(AnchorError(format!(
-                            "layers[{k}]: weight is not {outputs} x {inputs} with a bias per row"
-                        )));
+                        return Err(AnchorError::Layer {
+                            layer: k,
+                            problem: format!(": weight is not {outputs} x {inputs} with a bias per row"),
+                        });
                     }
                     rows.concat()
                 }
                 (None, Some(packed)) => {
-                    let bytes =
-                        base64(packed).ok_or_else(|| AnchorError(format!("layers[{k}].weight_f32: not base64")))?;
+                    let bytes = base64(packed)
+                        .ok_or_else(|| AnchorError::Layer { layer: k, problem: ".weight_f32: not base64".into() })?;
                     if bytes.len() != 4 * outputs * inputs {
-                        return Err(AnchorError(format!(
-                            "layers[{k}].weight_f32: {} bytes for {outputs} x {inputs} floats",
-                            bytes.len()
-                        )));
+                        return Err(AnchorError::Layer {
+                            layer: k,
+                            problem: format!(".weight_f32: {} bytes for {outputs} x {inputs} floats", bytes.len()),
+                        });
                     }
                     bytes.chunks_exact(4).map(|b| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))).collect()
                 }
-                _ => return Err(AnchorError(format!("layers[{k}]: give exactly one of weight and weight_f32"))),
+                _ => {
+                    return Err(AnchorError::Layer {
+                        layer: k,
+                        problem: ": give exactly one of weight and weight_f32".into(),
+                    });
+                }
             };
             let mut weight_t32 = vec![0.0f32; inputs * outputs];
             for o in 0..outputs {
@@ -166,11 +190,7 @@ impl MlpAnchor {
             inputs = outputs;
         }
         if inputs != file.act_dim || file.output.low.len() != file.act_dim || file.output.high.len() != file.act_dim {
-            return Err(AnchorError(format!(
-                "the last layer has {inputs} outputs and the bounds {}, for act_dim {}",
-                file.output.low.len(),
-                file.act_dim
-            )));
+            return Err(AnchorError::Output { outputs: inputs, bounds: file.output.low.len(), act_dim: file.act_dim });
         }
         Ok(MlpAnchor {
             env: file.env,
@@ -209,21 +229,24 @@ impl MlpAnchor {
     pub fn check_fits(&self, spec: &EnvSpec) -> Result<(), AnchorError> {
         let n = spec.observation_size;
         if n != self.obs_dim && n != self.obs_dim() {
-            return Err(AnchorError(format!(
-                "the anchor (trained on {}) reads {} observations; {} has {n}",
-                self.env,
-                self.obs_dim(),
-                spec.qualified_id()
-            )));
+            return Err(AnchorError::DoesNotFit {
+                trained_on: self.env.clone(),
+                reads_or_writes: "reads",
+                count: self.obs_dim(),
+                what: "observations",
+                env: spec.qualified_id(),
+                env_count: n,
+            });
         }
         if spec.action_size() != self.act_dim {
-            return Err(AnchorError(format!(
-                "the anchor (trained on {}) writes {} actions; {} has {}",
-                self.env,
-                self.act_dim,
-                spec.qualified_id(),
-                spec.action_size()
-            )));
+            return Err(AnchorError::DoesNotFit {
+                trained_on: self.env.clone(),
+                reads_or_writes: "writes",
+                count: self.act_dim,
+                what: "actions",
+                env: spec.qualified_id(),
+                env_count: spec.action_size(),
+            });
         }
         Ok(())
     }

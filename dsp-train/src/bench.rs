@@ -12,6 +12,27 @@ use crate::search::anchoring::{Plan, builtin_anchor};
 use crate::search::rounds::Rounds;
 use crate::search::run::Silent;
 
+/// Why the bench could not run (its workload is fixed: only the environment can be wrong).
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error(transparent)]
+    Env(#[from] env::EnvError),
+    #[error(transparent)]
+    Infix(#[from] dsp_codegen::infix::InfixError),
+    #[error(transparent)]
+    Policy(#[from] dsp_codegen::policy::PolicyError),
+    #[error(transparent)]
+    Encode(#[from] dsp_runtime::EncodeError),
+    #[error(transparent)]
+    Decode(#[from] dsp_runtime::DecodeError),
+    #[error(transparent)]
+    Anchor(#[from] crate::anchor::AnchorError),
+    #[error("config: {0}")]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Search(#[from] crate::search::SearchError),
+}
+
 /// What `bench` measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Figures {
@@ -49,9 +70,9 @@ impl std::fmt::Display for Figures {
 }
 
 /// Runs the workload in the current rayon pool.
-pub fn run(env_id: &str) -> Result<Figures, String> {
-    let registration = env::lookup(env_id).map_err(|e| e.to_string())?;
-    let mut e = env::make(env_id).map_err(|e| e.to_string())?;
+pub fn run(env_id: &str) -> Result<Figures, BenchError> {
+    let registration = env::lookup(env_id)?;
+    let mut e = env::make(env_id)?;
     let spec = e.spec().clone();
 
     // The environment alone.
@@ -78,13 +99,12 @@ pub fn run(env_id: &str) -> Result<Figures, String> {
         2 => "10*s2 + 0.1*s1".to_string(),
         _ => "-2*s2 - (8*s2 + 2*s3)/s1".to_string(),
     };
-    let expr = dsp_codegen::infix::parse(&formula, spec.observation_size).map_err(|e| e.to_string())?;
+    let expr = dsp_codegen::infix::parse(&formula, spec.observation_size)?;
     let bounds = spec.action_bounds.clone();
     let actions = vec![expr; spec.action_size()];
-    let policy =
-        dsp_codegen::PolicyFile::new(None, spec.observation_size, bounds, actions).map_err(|e| e.to_string())?;
-    let bytes = policy.to_bytecode::<f64>().map_err(|e| e.to_string())?;
-    let decoded = dsp_runtime::Policy::<f64>::decode(&bytes).map_err(|e| e.to_string())?;
+    let policy = dsp_codegen::PolicyFile::new(None, spec.observation_size, bounds, actions)?;
+    let bytes = policy.to_bytecode::<f64>()?;
+    let decoded = dsp_runtime::Policy::<f64>::decode(&bytes)?;
     let mut controller = RuntimeController::new(decoded);
     let start = Instant::now();
     let mut steps = 0u64;
@@ -102,12 +122,12 @@ pub fn run(env_id: &str) -> Result<Figures, String> {
     config.budget = 25 * config.batch_size;
     config.constant_optimization.enabled = false;
     let anchor = match builtin_anchor(&spec.qualified_id()) {
-        Some(text) => Some(std::sync::Arc::new(MlpAnchor::from_json(text).map_err(|e| e.to_string())?)),
+        Some(text) => Some(std::sync::Arc::new(MlpAnchor::from_json(text)?)),
         None => None,
     };
-    let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| e.to_string())?;
+    let plan = Plan::new(&spec, &config.anchoring, anchor)?;
     let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan };
-    let search = rounds.round(0, &[]).map_err(|e| e.to_string())?;
+    let search = rounds.round(0, &[])?;
     let mut states = search.initial_states();
     let start = Instant::now();
     search.run(&mut states, &Silent);

@@ -279,9 +279,7 @@ impl SearchConfig {
         if self.library.constants.len() > LIMITS.constants {
             return Err(bad("library.constants", format!("at most {} constants", LIMITS.constants)));
         }
-        if let Some(problem) = library_problem(&self.library.ops, &self.library.constants, 1) {
-            return Err(bad("library", problem));
-        }
+        check_library(&self.library.ops, &self.library.constants, 1).map_err(|e| bad("library", e.to_string()))?;
         if self.seed.checked_add(self.restarts as u64 - 1).is_none() {
             return Err(bad("seed", format!("{}: restart k uses seed + k, which passes 2^64 - 1", self.seed)));
         }
@@ -355,9 +353,8 @@ impl SearchConfig {
     /// search has an anchor network).
     pub fn validate_for(&self, spec: &EnvSpec, has_anchor: bool) -> Result<(), ConfigError> {
         self.validate()?;
-        if let Some(problem) = library_problem(&self.library.ops, &self.library.constants, spec.observation_size) {
-            return Err(bad("library", problem));
-        }
+        check_library(&self.library.ops, &self.library.constants, spec.observation_size)
+            .map_err(|e| bad("library", e.to_string()))?;
         self.anchoring.resolve(spec, has_anchor)?;
         Ok(())
     }
@@ -534,39 +531,58 @@ fn excerpt(text: &str) -> String {
     if head.len() < text.len() { format!("{head:?}...") } else { format!("{head:?}") }
 }
 
-/// What is wrong with the library `ops` and `consts` over `n_inputs` inputs, if anything: the
-/// one check, which [`crate::search::library::Library::new`] relies on too.
-pub fn library_problem(ops: &[String], consts: &[f64], n_inputs: usize) -> Option<String> {
+/// Why ops and constants are not a library.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LibraryError {
+    #[error("unknown op {name:?}; known: {known}")]
+    UnknownOp { name: String, known: String },
+    #[error("op {0:?} is listed twice")]
+    DuplicateOp(String),
+    #[error("constant {0} is not finite")]
+    NonFiniteConstant(f64),
+    #[error("constant {0} is listed twice")]
+    DuplicateConstant(f64),
+    #[error("{0} inputs: a library has 1 to 255")]
+    Inputs(usize),
+    #[error("the library has no operator")]
+    NoOperator,
+    #[error("{0} tokens: a library has at most 250")]
+    TooManyTokens(usize),
+}
+
+/// Checks the library `ops` and `consts` over `n_inputs` inputs: the one check, which
+/// [`crate::search::library::Library::new`] relies on too.
+pub fn check_library(ops: &[String], consts: &[f64], n_inputs: usize) -> Result<(), LibraryError> {
     let mut seen = Vec::new();
     for name in ops {
         let Some(op) = Op::from_name(name) else {
             let known: Vec<&str> = Op::ALL.iter().map(|o| o.name()).collect();
-            return Some(format!("unknown op {name:?}; known: {}", known.join(", ")));
+            return Err(LibraryError::UnknownOp { name: name.clone(), known: known.join(", ") });
         };
         if seen.contains(&op) {
-            return Some(format!("op {name:?} is listed twice"));
+            return Err(LibraryError::DuplicateOp(name.clone()));
         }
         seen.push(op);
     }
     for &c in consts {
         if !c.is_finite() {
-            return Some(format!("constant {c} is not finite"));
+            return Err(LibraryError::NonFiniteConstant(c));
         }
         if consts.iter().filter(|&&d| d.to_bits() == c.to_bits()).count() > 1 {
-            return Some(format!("constant {c} is listed twice"));
+            return Err(LibraryError::DuplicateConstant(c));
         }
     }
     if n_inputs == 0 || n_inputs > 255 {
-        return Some(format!("{n_inputs} inputs: a library has 1 to 255"));
+        return Err(LibraryError::Inputs(n_inputs));
     }
     if seen.iter().all(|op| op.arity() == 0) {
-        return Some("the library has no operator".into());
+        return Err(LibraryError::NoOperator);
     }
     let tokens = ops.len() + consts.len() + n_inputs;
     if tokens > 250 {
-        return Some(format!("{tokens} tokens: a library has at most 250"));
+        return Err(LibraryError::TooManyTokens(tokens));
     }
-    None
+    Ok(())
 }
 
 /// The largest counts a configuration may give.

@@ -5,21 +5,27 @@ use dsp_codegen::{FloatType, PolicyFile};
 use dsp_runtime::{Policy, Precision};
 use rayon::prelude::*;
 
-use crate::env::{Env, Registration};
+use crate::anchor::AnchorError;
+use crate::env::{Env, EnvError, Registration};
 use crate::hybrid::{Assembly, Hybrid};
 use crate::rollout::{Episode, ReturnStats, RuntimeController, run_episode};
 
 /// Why a policy cannot be evaluated in an environment.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct EvalError(pub String);
-
-impl std::fmt::Display for EvalError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(
+        "the policy reads {inputs} inputs and writes {actions} actions; {env} has {observations} observations and {env_actions} actions"
+    )]
+    DoesNotFit { inputs: usize, actions: usize, env: String, observations: usize, env_actions: usize },
+    #[error("the policy cannot run in {precision}: {source}")]
+    Precision { precision: &'static str, source: dsp_runtime::EncodeError },
+    #[error("anchor: {0}")]
+    Anchor(#[from] AnchorError),
+    #[error("constant optimization: {0}")]
+    Optimizer(String),
 }
-
-impl std::error::Error for EvalError {}
 
 /// Checks that `policy` fits the environment: observation size and action dimensions.
 pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<(), EvalError> {
@@ -28,21 +34,19 @@ pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<()
 
 /// The environment, if a policy reading `inputs` values and writing `actions` fits it.
 fn check_sizes(inputs: usize, actions: usize, registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
-    let env = registration.make().ok_or_else(|| {
-        EvalError(format!(
-            "{} needs the {:?} feature",
-            registration.qualified_id(),
-            registration.feature.unwrap_or("?")
-        ))
+    let env = registration.make().ok_or_else(|| EnvError::NeedsFeature {
+        id: registration.qualified_id(),
+        feature: registration.feature.unwrap_or("?"),
     })?;
     let spec = env.spec();
     if inputs != spec.observation_size || actions != spec.action_size() {
-        return Err(EvalError(format!(
-            "the policy reads {inputs} inputs and writes {actions} actions; {} has {} observations and {} actions",
-            registration.qualified_id(),
-            spec.observation_size,
-            spec.action_size()
-        )));
+        return Err(EvalError::DoesNotFit {
+            inputs,
+            actions,
+            env: registration.qualified_id(),
+            observations: spec.observation_size,
+            env_actions: spec.action_size(),
+        });
     }
     Ok(env)
 }
@@ -59,7 +63,7 @@ pub fn episodes(
         FloatType::F32 => policy.to_bytecode::<f32>(),
         FloatType::F64 => policy.to_bytecode::<f64>(),
     }
-    .map_err(|e| EvalError(format!("the policy cannot run in {}: {e}", float.name())))?;
+    .map_err(|source| EvalError::Precision { precision: float.name(), source })?;
     Ok(match float {
         FloatType::F32 => run_all::<f32>(&bytes, registration, seeds),
         FloatType::F64 => run_all::<f64>(&bytes, registration, seeds),
@@ -108,7 +112,7 @@ pub fn evaluate_hybrid(
     let env = check_sizes(hybrid.observation_size, hybrid.sources.len(), registration)?;
     let spec = env.spec();
     if let Some(anchor) = &hybrid.anchor {
-        anchor.check_fits(spec).map_err(|e| EvalError(format!("anchor: {e}")))?;
+        anchor.check_fits(spec)?;
     }
     let assembly = Assembly::new(hybrid, &[], None);
     let bytes = assembly.bytecode(None);

@@ -152,15 +152,24 @@ pub struct LaneActor<'a> {
 
 impl LaneActor<'_> {
     /// Writes `lanes * n_actions` actions for `lanes` observations at step `t`.
+    ///
+    /// # Panics
+    /// If `obs` does not hold `lanes` observations of the assembly's size, or `actions` room
+    /// for `lanes` actions: scoring a wrong-sized batch would give wrong rewards silently.
     pub fn act(&mut self, lanes: usize, obs: &[f64], t: usize, actions: &mut [f64]) {
         let a = self.assembly;
+        assert_eq!(obs.len(), lanes * a.n_inputs, "{lanes} lanes of {}-value observations", a.n_inputs);
+        assert_eq!(actions.len(), lanes * a.n_actions, "{lanes} lanes of {} actions", a.n_actions);
         actions.fill(0.0);
         if let Some(policy) = &self.policy {
             let k = a.programs.len();
             self.symbolic.resize(lanes * k, 0.0);
             self.scratch.resize(policy.stack_depth() * lanes, 0.0);
-            // Sizes come from the same assembly: this cannot fail.
-            let _ = policy.act_lanes(lanes, obs, &mut self.symbolic, &mut self.scratch);
+            // The observations are checked above; the outputs and scratch are sized here from
+            // the same assembly as the policy.
+            if let Err(e) = policy.act_lanes(lanes, obs, &mut self.symbolic, &mut self.scratch) {
+                unreachable!("buffers sized from the policy's own assembly: {e}");
+            }
             for lane in 0..lanes {
                 for (j, (dim, _)) in a.programs.iter().enumerate() {
                     actions[lane * a.n_actions + dim] = self.symbolic[lane * k + j];

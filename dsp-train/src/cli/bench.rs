@@ -12,7 +12,7 @@ pub struct BenchArgs {
 }
 
 pub fn run(args: BenchArgs) -> CommandResult {
-    let figures = dsp_train::bench::run(&args.env).map_err(|e| e.to_string())?;
+    let figures = dsp_train::bench::run(&args.env)?;
     println!("{figures}");
     Ok(Outcome::Done)
 }

@@ -9,7 +9,7 @@ use dsp_train::env::{self, Env};
 use dsp_train::evaluate;
 use dsp_train::rollout::{ReturnStats, RuntimeController, run_episode};
 
-use super::{CommandResult, Outcome, files};
+use super::{CommandResult, Failure, Outcome, files};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum Precision {
@@ -42,7 +42,7 @@ pub struct PolicySource {
 
 impl PolicySource {
     /// The policy and the environment it is for.
-    pub fn load(&self) -> Result<(PolicyFile, String), String> {
+    pub fn load(&self) -> Result<(PolicyFile, String), Failure> {
         load_policy(self.policy.as_deref(), self.env.as_deref(), &self.expr)
     }
 }
@@ -83,7 +83,7 @@ fn load_policy(
     path: Option<&Path>,
     env_override: Option<&str>,
     exprs: &[String],
-) -> Result<(PolicyFile, String), String> {
+) -> Result<(PolicyFile, String), Failure> {
     if let Some(path) = path {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
         let policy = PolicyFile::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -91,19 +91,20 @@ fn load_policy(
             (Some(e), _) => e.to_string(),
             (None, Some(e)) => e.clone(),
             (None, None) => {
-                return Err(format!("{}: the policy names no environment; give --env", path.display()));
+                return Err(format!("{}: the policy names no environment; give --env", path.display()).into());
             }
         };
         return Ok((policy, env_id));
     }
     let env_id = env_override.unwrap_or_default().to_string();
-    let spec = env::make(&env_id).map_err(|e| e.to_string())?.spec().clone();
+    let spec = env::make(&env_id)?.spec().clone();
     if exprs.len() != spec.action_size() {
         return Err(format!(
             "{} has {} action dimensions: give --expr once for each",
             spec.qualified_id(),
             spec.action_size()
-        ));
+        )
+        .into());
     }
     let actions = exprs
         .iter()
@@ -113,22 +114,21 @@ fn load_policy(
                 .map_err(|e| format!("--expr {} {}: {e}", i + 1, dsp_cli::excerpt(text, dsp_cli::EXCERPT_CHARS)))
         })
         .collect::<Result<Vec<Expr>, String>>()?;
-    let policy = PolicyFile::new(Some(spec.qualified_id()), spec.observation_size, spec.action_bounds.clone(), actions)
-        .map_err(|e| e.to_string())?;
+    let policy =
+        PolicyFile::new(Some(spec.qualified_id()), spec.observation_size, spec.action_bounds.clone(), actions)?;
     Ok((policy, env_id))
 }
 
 pub fn eval(args: EvalArgs) -> CommandResult {
     let (policy, env_id) = args.source.load()?;
-    let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
+    let registration = env::lookup(&env_id)?;
     let limit = dsp_train::config::LIMITS.episodes;
     if args.episodes == 0 || args.episodes > limit {
-        return Err(format!("--episodes {}: must be 1 to {limit}", args.episodes));
+        return Err(format!("--episodes {}: must be 1 to {limit}", args.episodes).into());
     }
-    dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes).map_err(|e| e.to_string())?;
+    dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes)?;
     let stats: ReturnStats =
-        evaluate::evaluate(&policy, &registration, args.first_seed, args.episodes, args.precision.float())
-            .map_err(|e| e.to_string())?;
+        evaluate::evaluate(&policy, &registration, args.first_seed, args.episodes, args.precision.float())?;
     if args.json {
         let json = serde_json::json!({
             "env": registration.qualified_id(),
@@ -159,9 +159,9 @@ pub fn eval(args: EvalArgs) -> CommandResult {
 
 pub fn rollout(args: RolloutArgs) -> CommandResult {
     let (policy, env_id) = load_policy(Some(&args.policy), args.env.as_deref(), &[])?;
-    let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
-    evaluate::check_fits(&policy, &registration).map_err(|e| e.to_string())?;
-    let mut env: Box<dyn Env> = env::make(&env_id).map_err(|e| e.to_string())?;
+    let registration = env::lookup(&env_id)?;
+    evaluate::check_fits(&policy, &registration)?;
+    let mut env: Box<dyn Env> = env::make(&env_id)?;
     let float = args.precision.float();
     let bytes = match float {
         FloatType::F32 => policy.to_bytecode::<f32>(),
@@ -186,11 +186,11 @@ pub fn rollout(args: RolloutArgs) -> CommandResult {
     };
     let episode = match float {
         FloatType::F32 => {
-            let p = dsp_runtime::Policy::<f32>::decode(&bytes).map_err(|e| e.to_string())?;
+            let p = dsp_runtime::Policy::<f32>::decode(&bytes)?;
             run_episode(env.as_mut(), &mut RuntimeController::new(p), args.seed, &mut record)
         }
         FloatType::F64 => {
-            let p = dsp_runtime::Policy::<f64>::decode(&bytes).map_err(|e| e.to_string())?;
+            let p = dsp_runtime::Policy::<f64>::decode(&bytes)?;
             run_episode(env.as_mut(), &mut RuntimeController::new(p), args.seed, &mut record)
         }
     };

@@ -20,5 +20,10 @@ pub enum Outcome {
     Interrupted(i32),
 }
 
-/// The result of a command: its outcome, or the one-line message of what went wrong.
-pub type CommandResult = Result<Outcome, String>;
+/// What went wrong in a command: a library's typed error or the command's own message, printed
+/// as one line. `?` takes either (`String` converts too), so commands add context where the
+/// library's message lacks it and pass the library's error on as it is otherwise.
+pub type Failure = Box<dyn std::error::Error>;
+
+/// The result of a command: its outcome, or what went wrong.
+pub type CommandResult = Result<Outcome, Failure>;

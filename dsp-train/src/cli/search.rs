@@ -20,7 +20,7 @@ use dsp_train::search::{RoundResult, Search, SearchError};
 
 use super::progress::{RunProgress, StageProgress};
 use super::signals::StopRequest;
-use super::{CommandResult, Outcome, files};
+use super::{CommandResult, Failure, Outcome, files};
 
 #[derive(Args)]
 pub struct SearchArgs {
@@ -69,14 +69,14 @@ pub struct SearchArgs {
     fix: Vec<String>,
 }
 
-fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, String> {
+fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
     let threads = match threads {
         Some(0) => return Err("--threads 0: give at least 1, or leave it out for one thread per core".into()),
         Some(n) => n,
         // rayon's 0: one per core.
         None => 0,
     };
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| format!("thread pool: {e}"))
+    Ok(rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| format!("thread pool: {e}"))?)
 }
 
 /// A search as the arguments and the directory define it, checked throughout.
@@ -93,9 +93,9 @@ struct Setup {
 }
 
 /// A new search: the defaults for the environment, then the config file, then the flags.
-fn new_search(args: &SearchArgs) -> Result<Setup, String> {
+fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
     let env_id = args.env.clone().unwrap_or_default();
-    env::lookup(&env_id).map_err(|e| e.to_string())?;
+    env::lookup(&env_id)?;
     let file = match &args.config {
         Some(path) => Some((
             path.display().to_string(),
@@ -123,8 +123,7 @@ fn new_search(args: &SearchArgs) -> Result<Setup, String> {
         order: args.order.clone(),
         fix: args.fix.clone(),
     };
-    let config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)
-        .map_err(|e| e.to_string())?;
+    let config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
     let out = args.out.clone().unwrap_or_default();
     let occupants = files::occupants(&out)?;
     if !occupants.is_empty() && !args.force {
@@ -133,13 +132,13 @@ fn new_search(args: &SearchArgs) -> Result<Setup, String> {
         } else {
             format!("is not empty ({}): give --force to write a search into it anyway", occupants.join(", "))
         };
-        return Err(format!("--out {}: {what}", out.display()));
+        return Err(format!("--out {}: {what}", out.display()).into());
     }
     Ok(Setup { env_id, out, config, anchor_file, resuming: false, write_config: true })
 }
 
 /// A resumed search: the directory's configuration, which no flag may change but a budget raise.
-fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, String> {
+fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
     let (env_id, mut config) = files::read_config(dir)?;
     let keep = |flag: &str, given: String, stored: String| -> Result<(), String> {
         if given == stored {
@@ -147,7 +146,7 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, String> {
         } else {
             Err(format!(
                 "{flag} {given}: a resumed search keeps its configuration ({flag} {stored}); start a new search to change it"
-            ))
+            ).into())
         }
     };
     if let Some(seed) = args.seed {
@@ -165,7 +164,8 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, String> {
             return Err(format!(
                 "--budget {budget}: a resumed search's budget can only be raised (it is {})",
                 config.budget
-            ));
+            )
+            .into());
         }
         write_config = budget != config.budget;
         config.budget = budget;
@@ -179,8 +179,8 @@ pub fn run(args: SearchArgs) -> CommandResult {
         None => new_search(&args)?,
     };
     let Setup { env_id, out, mut config, anchor_file, resuming, write_config } = setup;
-    let registration = env::lookup(&env_id).map_err(|e| e.to_string())?;
-    let spec = env::make(&env_id).map_err(|e| e.to_string())?.spec().clone();
+    let registration = env::lookup(&env_id)?;
+    let spec = env::make(&env_id)?.spec().clone();
 
     config.validate().map_err(|e| format!("config: {e}"))?;
     let iterations = config.iterations();
@@ -213,7 +213,8 @@ pub fn run(args: SearchArgs) -> CommandResult {
                         dir.join(files::CHECKPOINT_FILE).display(),
                         states.len(),
                         config.restarts
-                    ));
+                    )
+                    .into());
                 }
             }
         }
@@ -238,7 +239,7 @@ pub fn run(args: SearchArgs) -> CommandResult {
     if let Some(stages) = &host.stages {
         stages.finish();
     }
-    let outcome = outcome.map_err(|e| e.to_string())?;
+    let outcome = outcome?;
     let out = &host.out;
     match outcome {
         SearchOutcome::Finished(finished) => {
@@ -325,7 +326,7 @@ impl CliHost {
 }
 
 fn fail(message: String) -> SearchError {
-    SearchError(message)
+    SearchError::Host(message)
 }
 
 impl Observer for CliHost {
@@ -435,7 +436,7 @@ fn load_anchor(
     given: Option<&str>,
     spec: &env::EnvSpec,
     dir: &Path,
-) -> Result<Option<Arc<MlpAnchor>>, String> {
+) -> Result<Option<Arc<MlpAnchor>>, Failure> {
     let text = match choice {
         "none" => return Ok(None),
         "builtin" => match anchoring::builtin_anchor(&spec.qualified_id()) {
@@ -446,7 +447,8 @@ fn load_anchor(
                 return Err(format!(
                     "no anchor is shipped for {}: give --anchor FILE (dsp-anchor-mlp/1) or --anchor none",
                     spec.qualified_id()
-                ));
+                )
+                .into());
             }
         },
         file => match given {

@@ -49,17 +49,33 @@ pub struct RoundRecord {
     pub wall_seconds: f64,
 }
 
+/// Why round records do not fit a plan.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("round {round}: unknown token {token:?}")]
+    UnknownToken { round: usize, token: String },
+    #[error("round {round}: {source}")]
+    Expression { round: usize, source: dsp_codegen::ExprError },
+    #[error("{recorded} rounds recorded, the plan has {planned}")]
+    TooMany { recorded: usize, planned: usize },
+    #[error(
+        "round {round} searched dimension {dim}, the plan says round {round_planned} searches dimension {dim_planned}"
+    )]
+    OtherDimension { round: usize, dim: usize, round_planned: usize, dim_planned: usize },
+}
+
 impl RoundRecord {
     /// The expression, read back from its prefix tokens.
-    pub fn expression(&self, n_inputs: usize) -> Result<Expr, String> {
+    pub fn expression(&self, n_inputs: usize) -> Result<Expr, RecordError> {
         let terms = self
             .prefix
             .iter()
             .map(|t| {
-                dsp_codegen::expr::parse_term(t).ok_or_else(|| format!("round {}: unknown token {t:?}", self.round))
+                dsp_codegen::expr::parse_term(t)
+                    .ok_or_else(|| RecordError::UnknownToken { round: self.round, token: t.clone() })
             })
-            .collect::<Result<Vec<Term>, String>>()?;
-        Expr::new(terms, n_inputs).map_err(|e| format!("round {}: {e}", self.round))
+            .collect::<Result<Vec<Term>, RecordError>>()?;
+        Expr::new(terms, n_inputs).map_err(|source| RecordError::Expression { round: self.round, source })
     }
 }
 
@@ -102,21 +118,20 @@ impl Plan {
     }
 
     /// The policy after the rounds `done` (in order): their expressions fixed.
-    pub fn after(&self, done: &[RoundRecord]) -> Result<Hybrid, String> {
+    pub fn after(&self, done: &[RoundRecord]) -> Result<Hybrid, RecordError> {
         if done.len() > self.rounds.len() {
-            return Err(format!("{} rounds recorded, the plan has {}", done.len(), self.rounds.len()));
+            return Err(RecordError::TooMany { recorded: done.len(), planned: self.rounds.len() });
         }
         let mut hybrid = self.start.clone();
         for (k, record) in done.iter().enumerate() {
             let dim = self.rounds[k];
             if record.round != k + 1 || record.dim != dim + 1 {
-                return Err(format!(
-                    "round {} searched dimension {}, the plan says round {} searches dimension {}",
-                    record.round,
-                    record.dim,
-                    k + 1,
-                    dim + 1
-                ));
+                return Err(RecordError::OtherDimension {
+                    round: record.round,
+                    dim: record.dim,
+                    round_planned: k + 1,
+                    dim_planned: dim + 1,
+                });
             }
             hybrid.sources[dim] = Source::Expr(record.expression(hybrid.observation_size)?);
         }
@@ -215,6 +230,6 @@ mod tests {
         let after = plan.after(std::slice::from_ref(&record)).unwrap();
         assert_eq!(after.sources, [Source::Zero, Source::Expr(expr)]);
         let wrong = RoundRecord { dim: 1, ..record };
-        assert!(plan.after(&[wrong]).unwrap_err().contains("the plan says round 1 searches dimension 2"));
+        assert!(plan.after(&[wrong]).unwrap_err().to_string().contains("the plan says round 1 searches dimension 2"));
     }
 }

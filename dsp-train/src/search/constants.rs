@@ -177,7 +177,7 @@ pub fn optimize(
         .max_function_evals(evaluations)
         .seed(seed)
         .build(objective)
-        .map_err(|e| EvalError(format!("constant optimization: {e:?}")))?;
+        .map_err(|e| EvalError::Optimizer(format!("{e:?}")))?;
     // `run` stepped by hand, so that progress is seen and a stop is answered per generation.
     loop {
         if cma.next().is_some() {

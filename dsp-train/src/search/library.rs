@@ -37,24 +37,12 @@ pub struct Library {
     n_inputs: usize,
 }
 
-/// Why a library cannot be built.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct LibraryError(pub String);
-
-impl std::fmt::Display for LibraryError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for LibraryError {}
+pub use crate::config::LibraryError;
 
 impl Library {
     /// A library from op names and constant values, plus inputs `s1..s{n_inputs}`.
     pub fn new(ops: &[String], consts: &[f64], n_inputs: usize) -> Result<Library, LibraryError> {
-        if let Some(problem) = crate::config::library_problem(ops, consts, n_inputs) {
-            return Err(LibraryError(problem));
-        }
+        crate::config::check_library(ops, consts, n_inputs)?;
         let ops = ops.iter().filter_map(|name| Op::from_name(name)).map(LibraryToken::Op);
         let consts_tokens = consts.iter().map(|&c| LibraryToken::Const(c));
         let inputs = (0..n_inputs).map(|i| LibraryToken::Input(i as u8));

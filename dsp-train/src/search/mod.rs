@@ -29,17 +29,37 @@ use prior::Prior;
 use reward::RewardFunction;
 use run::{Observer, RewardCache, RunState, Scored, Stage};
 
-/// Why a search cannot start.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct SearchError(pub String);
-
-impl std::fmt::Display for SearchError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+/// Why a search cannot start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum SearchError {
+    #[error(transparent)]
+    Env(#[from] env::EnvError),
+    #[error("config: {0}")]
+    Config(#[from] crate::config::ConfigError),
+    #[error("config: library: {0}")]
+    Library(#[from] library::LibraryError),
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+    #[error(transparent)]
+    Records(#[from] anchoring::RecordError),
+    #[error(
+        "{env} has {actions} action dimensions: they are found one at a time, against an anchor (see docs/anchoring.md)"
+    )]
+    MultiAction { env: String, actions: usize },
+    #[error("dimension {dim} of a {actions}-action policy for {env}")]
+    NoSuchDimension { dim: usize, actions: usize, env: String },
+    #[error("the plan has no round {0}")]
+    NoSuchRound(usize),
+    #[error("round {round}: the saved states have {saved} restarts, the config {restarts}")]
+    SavedStates { round: usize, saved: usize, restarts: usize },
+    #[error("no expression was evaluated")]
+    NothingEvaluated,
+    #[error("the policy is not fully symbolic yet: some dimensions still come from the anchor")]
+    NotSymbolic,
+    /// What the [`rounds::Host`] around the search failed at, in its words.
+    #[error("{0}")]
+    Host(String),
 }
-
-impl std::error::Error for SearchError {}
 
 /// A configured search for one action dimension of a policy in one environment.
 pub struct Search {
@@ -58,7 +78,7 @@ pub struct Search {
 impl Search {
     /// A search for a single-action environment.
     pub fn new(env_id: &str, config: SearchConfig) -> Result<Search, SearchError> {
-        let registration = env::lookup(env_id).map_err(|e| SearchError(e.to_string()))?;
+        let registration = env::lookup(env_id)?;
         Search::single(registration, config)
     }
 
@@ -67,11 +87,7 @@ impl Search {
     pub fn single(registration: Registration, config: SearchConfig) -> Result<Search, SearchError> {
         let spec = make(&registration)?.spec().clone();
         if spec.action_size() != 1 {
-            return Err(SearchError(format!(
-                "{} has {} action dimensions: they are found one at a time, against an anchor (see docs/anchoring.md)",
-                spec.id,
-                spec.action_size()
-            )));
+            return Err(SearchError::MultiAction { env: spec.id.to_string(), actions: spec.action_size() });
         }
         let frame = Hybrid {
             observation_size: spec.observation_size,
@@ -90,18 +106,16 @@ impl Search {
         frame: Hybrid,
         dim: usize,
     ) -> Result<Search, SearchError> {
-        config.validate().map_err(|e| SearchError(format!("config: {e}")))?;
+        config.validate()?;
         let spec = make(&registration)?.spec().clone();
         if frame.sources.len() != spec.action_size() || dim >= spec.action_size() {
-            return Err(SearchError(format!(
-                "dimension {} of a {}-action policy for {}",
-                dim + 1,
-                frame.sources.len(),
-                spec.id
-            )));
+            return Err(SearchError::NoSuchDimension {
+                dim: dim + 1,
+                actions: frame.sources.len(),
+                env: spec.id.to_string(),
+            });
         }
-        let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)
-            .map_err(|e| SearchError(format!("config: library: {e}")))?;
+        let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)?;
         let prior = Prior::new(&library, config.prior.clone());
         let reward = RewardFunction::new(registration, library.clone(), &frame, dim, config.train_seeds());
         Ok(Search { config, registration, spec, library, frame, dim, prior, reward })
@@ -183,11 +197,10 @@ impl Search {
     /// The best expression of this round, and the held-out return of the hybrid it completes
     /// (expressions found so far, the anchor for the rest).
     pub fn round_result(&self, states: &[RunState]) -> Result<RoundResult, SearchError> {
-        let (restart, best) = self.best(states).ok_or_else(|| SearchError("no expression was evaluated".into()))?;
+        let (restart, best) = self.best(states).ok_or(SearchError::NothingEvaluated)?;
         let hybrid = self.hybrid(&best.tokens);
         let c = &self.config;
-        let heldout = evaluate_hybrid(&hybrid, &self.registration, c.evaluation.first_seed, c.evaluation.episodes)
-            .map_err(|e| SearchError(e.to_string()))?;
+        let heldout = evaluate_hybrid(&hybrid, &self.registration, c.evaluation.first_seed, c.evaluation.episodes)?;
         Ok(RoundResult {
             dim: self.dim,
             restart,
@@ -214,14 +227,12 @@ impl Search {
         states: &[RunState],
         observer: &dyn Observer,
     ) -> Result<Option<Finished>, SearchError> {
-        let (restart, best) = self.best(states).ok_or_else(|| SearchError("no expression was evaluated".into()))?;
-        let found = self.policy(&best.tokens).ok_or_else(|| {
-            SearchError("the policy is not fully symbolic yet: some dimensions still come from the anchor".into())
-        })?;
+        let (restart, best) = self.best(states).ok_or(SearchError::NothingEvaluated)?;
+        let found = self.policy(&best.tokens).ok_or(SearchError::NotSymbolic)?;
         let c = &self.config;
         let heldout = |p: &PolicyFile| {
             evaluate(p, &self.registration, c.evaluation.first_seed, c.evaluation.episodes, FloatType::F64)
-                .map_err(|e: EvalError| SearchError(e.to_string()))
+                .map_err(SearchError::from)
         };
         let episodes = c.evaluation.episodes;
         observer.stage(Stage::HeldOut { episodes });
@@ -255,8 +266,7 @@ impl Search {
                 observer.stage(Stage::ConstantOptimization { evaluations, of });
                 !observer.should_stop()
             };
-            let result = constants::optimize(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)
-                .map_err(|e| SearchError(e.to_string()))?;
+            let result = constants::optimize(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)?;
             let Some(result) = result else { return Ok(None) };
             observer.stage(Stage::Validation { episodes: c.constant_optimization.validation_episodes });
             let validation_seeds: Vec<u64> = (0..c.constant_optimization.validation_episodes as u64)
@@ -330,13 +340,10 @@ impl Search {
 
 fn make(registration: &Registration) -> Result<Box<dyn env::Env>, SearchError> {
     registration.make().ok_or_else(|| {
-        SearchError(
-            env::EnvError::NeedsFeature {
-                id: registration.qualified_id(),
-                feature: registration.feature.unwrap_or("?"),
-            }
-            .to_string(),
-        )
+        SearchError::Env(env::EnvError::NeedsFeature {
+            id: registration.qualified_id(),
+            feature: registration.feature.unwrap_or("?"),
+        })
     })
 }
 

@@ -73,15 +73,15 @@ pub struct Rounds {
 impl Rounds {
     /// The search of round `k`, after the rounds `done` (at least the `k` before it).
     pub fn round(&self, k: usize, done: &[RoundRecord]) -> Result<Search, SearchError> {
-        let dim = *self.plan.rounds.get(k).ok_or_else(|| SearchError(format!("the plan has no round {}", k + 1)))?;
-        let frame = self.plan.after(&done[..k.min(done.len())]).map_err(SearchError)?;
+        let dim = *self.plan.rounds.get(k).ok_or(SearchError::NoSuchRound(k + 1))?;
+        let frame = self.plan.after(&done[..k.min(done.len())])?;
         Search::round(self.registration, self.config.clone(), frame, dim)
     }
 
     /// Runs (or continues) the search whose finished rounds are `records`.
     pub fn run(&self, mut records: Vec<RoundRecord>, host: &mut dyn Host) -> Result<Outcome, SearchError> {
         let n = self.plan.rounds.len();
-        self.plan.after(&records).map_err(SearchError)?;
+        self.plan.after(&records)?;
         // Every round is recorded, the last one too; a search resumed after its last round
         // has only the final steps left.
         let first = records.len().min(n - 1);
@@ -90,12 +90,11 @@ impl Rounds {
             let mut states = match host.saved_states(k, &search)? {
                 Some(states) if states.len() == self.config.restarts => states,
                 Some(states) => {
-                    return Err(SearchError(format!(
-                        "round {}: the saved states have {} restarts, the config {}",
-                        k + 1,
-                        states.len(),
-                        self.config.restarts
-                    )));
+                    return Err(SearchError::SavedStates {
+                        round: k + 1,
+                        saved: states.len(),
+                        restarts: self.config.restarts,
+                    });
                 }
                 None => search.initial_states(),
             };
@@ -106,9 +105,7 @@ impl Rounds {
             host.round_started(k, n, &search, &states);
             search.run(&mut states, &*host);
             host.runs_ended(k, &search, &states)?;
-            let (_, best) = search
-                .best(&states)
-                .ok_or_else(|| SearchError("stopped before any expression was evaluated".into()))?;
+            let (_, best) = search.best(&states).ok_or(SearchError::NothingEvaluated)?;
             if host.should_stop() {
                 return Ok(stopped(k, &search, best));
             }
@@ -144,8 +141,10 @@ impl Rounds {
                 let wall = records.iter().map(|r| r.wall_seconds).sum::<f64>() + started.elapsed().as_secs_f64();
                 p.extra.insert("wall_seconds".into(), serde_json::json!(tenths(wall)));
                 if self.spec.action_size() > 1 {
-                    let rounds = serde_json::to_value(&records).map_err(|e| SearchError(e.to_string()))?;
-                    p.extra.insert("anchoring_rounds".into(), rounds);
+                    // Records are numbers and strings: they always serialize.
+                    if let Ok(rounds) = serde_json::to_value(&records) {
+                        p.extra.insert("anchoring_rounds".into(), rounds);
+                    }
                 }
             }
             return Ok(Outcome::Finished(Box::new(finished)));

@@ -29,27 +29,32 @@ pub enum Model {
 }
 
 /// Why an analysis cannot be done.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct StabilityError(pub String);
-
-impl std::fmt::Display for StabilityError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+#[derive(Debug, thiserror::Error)]
+pub enum StabilityError {
+    #[error(transparent)]
+    Env(#[from] env::EnvError),
+    #[error(
+        "{0} has no closed-form dynamics here; stability analysis covers CartPoleContinuous-v0, Pendulum-v0/v1 and MountainCarContinuous-v0"
+    )]
+    NoDynamics(String),
+    #[error(
+        "the policy reads {inputs} inputs and writes {actions} actions; the environment has {observations} observations and 1 action"
+    )]
+    DoesNotFit { inputs: usize, actions: usize, observations: usize },
+    #[error(transparent)]
+    Encode(#[from] dsp_runtime::EncodeError),
+    #[error(transparent)]
+    Decode(#[from] dsp_runtime::DecodeError),
 }
-
-impl std::error::Error for StabilityError {}
 
 impl Model {
     pub fn for_env(env_id: &str) -> Result<Model, StabilityError> {
-        let registration = env::lookup(env_id).map_err(|e| StabilityError(e.to_string()))?;
+        let registration = env::lookup(env_id)?;
         match (registration.id, registration.reference) {
             ("CartPoleContinuous-v0", _) => Ok(Model::CartPole),
             ("Pendulum-v0" | "Pendulum-v1", Some(r)) => Ok(Model::Pendulum(r)),
             ("MountainCarContinuous-v0", Some(r)) => Ok(Model::MountainCar(r)),
-            (id, _) => Err(StabilityError(format!(
-                "{id} has no closed-form dynamics here; stability analysis covers CartPoleContinuous-v0, Pendulum-v0/v1 and MountainCarContinuous-v0"
-            ))),
+            (id, _) => Err(StabilityError::NoDynamics(id.to_string())),
         }
     }
 
@@ -279,11 +284,11 @@ fn check_single_action(policy: &PolicyFile, model: &Model) -> Result<(), Stabili
         Model::MountainCar(_) => 2,
     };
     if policy.actions.len() != 1 || policy.observation_size != n_obs {
-        return Err(StabilityError(format!(
-            "the policy reads {} inputs and writes {} actions; the environment has {n_obs} observations and 1 action",
-            policy.observation_size,
-            policy.actions.len()
-        )));
+        return Err(StabilityError::DoesNotFit {
+            inputs: policy.observation_size,
+            actions: policy.actions.len(),
+            observations: n_obs,
+        });
     }
     Ok(())
 }
@@ -342,8 +347,8 @@ impl Portrait {
 pub fn phase_portrait(policy: &PolicyFile, env_id: &str, size: usize) -> Result<Portrait, StabilityError> {
     let model = Model::for_env(env_id)?;
     check_single_action(policy, &model)?;
-    let bytes = policy.to_bytecode::<f64>().map_err(|e| StabilityError(e.to_string()))?;
-    let decoded = Policy::<f64>::decode(&bytes).map_err(|e| StabilityError(e.to_string()))?;
+    let bytes = policy.to_bytecode::<f64>()?;
+    let decoded = Policy::<f64>::decode(&bytes)?;
     let (axes, criterion): ([(&'static str, f64, f64); 2], &'static str) = match model {
         Model::CartPole => ([("theta", -0.2, 0.2), ("theta_dot", -1.5, 1.5)], "balanced for 1000 steps"),
         Model::Pendulum(_) => (
