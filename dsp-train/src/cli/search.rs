@@ -146,7 +146,7 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
         } else {
             Err(format!(
                 "{flag} {given}: a resumed search keeps its configuration ({flag} {stored}); start a new search to change it"
-            ).into())
+            ))
         }
     };
     if let Some(seed) = args.seed {
