@@ -101,7 +101,12 @@ impl Default for SearchConfig {
             prior: PriorConfig {
                 uniform_arity: true,
                 // The reference code's form, chosen by measurement (docs/training.md).
-                soft_length: Some(SoftLength { loc: 10.0, variance: 5.0, terminal_only_when_completing: true }),
+                soft_length: Some(SoftLength {
+                    loc: 10.0,
+                    variance: 5.0,
+                    terminal_only_when_completing: true,
+                    form: SoftLengthForm::Dsp,
+                }),
                 min_length: 4,
                 max_length: 30,
                 no_inverse_child: true,
@@ -391,17 +396,42 @@ impl Default for AnchoringConfig {
     }
 }
 
-/// The soft length prior: binary tokens after position `loc`, and terminals before it, get
-/// `-(i - loc)^2 / (2 sigma^2)` at position `i` (1-based).
+/// The soft length prior: the logit adjustment `-(t - loc)^2 / (2 sigma^2)` at position `t`
+/// for terminals before `loc` and operators after it, in one of two forms ([`SoftLengthForm`]).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SoftLength {
     pub loc: f64,
     /// sigma^2.
     pub variance: f64,
-    /// Penalize terminals only where one would complete the expression (the reference code's
-    /// rule), instead of every terminal before `loc` (the paper's text).
+    /// [`SoftLengthForm::Dsp`] only: penalize terminals only where one would complete the
+    /// expression (the reference code's rule), instead of every terminal before `loc` (the
+    /// paper's text). The reference form always does the former.
     pub terminal_only_when_completing: bool,
+    /// Which form; absent in a config file means [`SoftLengthForm::Dsp`].
+    #[serde(default, skip_serializing_if = "SoftLengthForm::is_dsp")]
+    pub form: SoftLengthForm,
+}
+
+/// Where the soft length prior counts from and which tokens it penalizes after `loc`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SoftLengthForm {
+    /// dsp's first form: `t` is the token's 1-based position (the paper's text); nothing at
+    /// `t = loc`; after `loc` only binary operators are penalized.
+    #[default]
+    Dsp,
+    /// The reference code's (DSO, `dso/prior.py`, `SoftLengthPrior`): `t` is the number of
+    /// tokens sampled so far, and the first token gets no adjustment (the prior has no initial
+    /// term); before `loc`, terminals that would complete the expression; from `loc` on, every
+    /// operator, unary and binary.
+    Reference,
+}
+
+impl SoftLengthForm {
+    fn is_dsp(&self) -> bool {
+        *self == SoftLengthForm::Dsp
+    }
 }
 
 /// Which priors and constraints apply, with their parameters.

@@ -469,7 +469,7 @@ mod tests {
     use rand::SeedableRng;
 
     use super::*;
-    use crate::search::prior::{PriorConfig, SoftLength};
+    use crate::search::prior::{PriorConfig, SoftLength, SoftLengthForm};
 
     fn setup() -> (Library, Prior, Generator) {
         let ops: Vec<String> =
@@ -477,7 +477,12 @@ mod tests {
         let library = Library::new(&ops, &[0.1, 1.0, 5.0], 3).unwrap();
         let config = PriorConfig {
             uniform_arity: true,
-            soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
+            soft_length: Some(SoftLength {
+                loc: 10.0,
+                variance: 20.0,
+                terminal_only_when_completing: true,
+                form: SoftLengthForm::Dsp,
+            }),
             min_length: 4,
             max_length: 30,
             no_inverse_child: true,

@@ -6,7 +6,7 @@ use dsp_runtime::Op;
 
 use super::library::{Library, LibraryToken};
 
-pub use crate::config::{PriorConfig, SoftLength};
+pub use crate::config::{PriorConfig, SoftLength, SoftLengthForm};
 
 /// The inverse of a unary op, if the library has a name for it.
 pub fn inverse(op: Op) -> Option<Op> {
@@ -153,18 +153,27 @@ impl Prior {
         let remaining = c.max_length.saturating_sub(i + 1); // tokens that may follow this one
         let parent = tree.relatives().parent.map(|p| self.kinds[usize::from(p)]);
         let soft = c.soft_length.map(|s| {
-            let position = (i + 1) as f64;
-            (position, -(position - s.loc).powi(2) / (2.0 * s.variance), s)
+            let t = match s.form {
+                SoftLengthForm::Dsp => (i + 1) as f64,
+                SoftLengthForm::Reference => i as f64,
+            };
+            (t, -(t - s.loc).powi(2) / (2.0 * s.variance), s)
         });
         for (k, slot) in out.iter_mut().enumerate() {
             let arity = self.arities[k];
             let token = self.kinds[k];
             let mut logit = self.arity_logits[k];
-            if let Some((position, adjust, s)) = soft {
-                if arity == 2 && position > s.loc {
-                    logit += adjust;
-                }
-                if arity == 0 && position < s.loc && (completes || !s.terminal_only_when_completing) {
+            if let Some((t, adjust, s)) = soft {
+                let penalized = match s.form {
+                    SoftLengthForm::Dsp => {
+                        (arity == 2 && t > s.loc)
+                            || (arity == 0 && t < s.loc && (completes || !s.terminal_only_when_completing))
+                    }
+                    SoftLengthForm::Reference if i == 0 => false,
+                    SoftLengthForm::Reference if t < s.loc => arity == 0 && completes,
+                    SoftLengthForm::Reference => arity > 0,
+                };
+                if penalized {
                     logit += adjust;
                 }
             }
@@ -206,12 +215,69 @@ mod tests {
     fn config() -> PriorConfig {
         PriorConfig {
             uniform_arity: true,
-            soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
+            soft_length: Some(SoftLength {
+                loc: 10.0,
+                variance: 20.0,
+                terminal_only_when_completing: true,
+                form: SoftLengthForm::Dsp,
+            }),
             min_length: 4,
             max_length: 30,
             no_inverse_child: true,
             no_nested_trig: true,
             require_input: true,
+        }
+    }
+
+    /// The soft length prior alone, by hand: library `add`, `sin`, `s1` (indices 0, 1, 2),
+    /// loc 10, sigma^2 5, so the adjustment at `t` is `-(t - 10)^2 / 10`.
+    #[test]
+    fn soft_length_forms_give_the_hand_computed_adjustments() {
+        let ops: Vec<String> = vec!["add".into(), "sin".into()];
+        let library = Library::new(&ops, &[], 1).unwrap();
+        let logits = |form: SoftLengthForm, prefix: &[u8]| -> Vec<f64> {
+            let config = PriorConfig {
+                uniform_arity: false,
+                soft_length: Some(SoftLength { loc: 10.0, variance: 5.0, terminal_only_when_completing: true, form }),
+                min_length: 1,
+                max_length: 64,
+                no_inverse_child: false,
+                no_nested_trig: false,
+                require_input: false,
+            };
+            let prior = Prior::new(&library, config);
+            let mut tree = PartialTree::default();
+            for &t in prefix {
+                tree.push(&library, t);
+            }
+            let mut out = vec![f64::NAN; library.len()];
+            prior.logits(&tree, &mut out);
+            out
+        };
+        let (add, sin) = (0u8, 1u8);
+        let sins = |n: usize| vec![sin; n];
+        // (prefix, [add, sin, s1] for the reference form, the same for dsp's form)
+        let cases: [(Vec<u8>, [f64; 3], [f64; 3]); 5] = [
+            // The first token: no adjustment in the reference (it has no initial prior); dsp's
+            // position 1 penalizes the terminal that would complete the expression.
+            (vec![], [0.0, 0.0, 0.0], [0.0, 0.0, -8.1]),
+            // One token so far, a terminal would complete: t = 1 against position 2.
+            (sins(1), [0.0, 0.0, -8.1], [0.0, 0.0, -6.4]),
+            // A terminal would not complete: neither form penalizes it.
+            (vec![add], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+            // Ten tokens so far: the reference reaches loc (adjustment -0 on every operator);
+            // dsp's position 11 penalizes binary operators only.
+            (sins(10), [-0.0, -0.0, 0.0], [-0.1, 0.0, 0.0]),
+            // Twelve so far: -0.4 on unary and binary operators against -0.9 on binary ones.
+            (sins(12), [-0.4, -0.4, 0.0], [-0.9, 0.0, 0.0]),
+        ];
+        for (prefix, reference, dsp) in cases {
+            for (form, expected) in [(SoftLengthForm::Reference, reference), (SoftLengthForm::Dsp, dsp)] {
+                let got = logits(form, &prefix);
+                for (k, (g, e)) in got.iter().zip(expected).enumerate() {
+                    assert!((g - e).abs() < 1e-12, "{form:?} after {} tokens, token {k}: {g} != {e}", prefix.len());
+                }
+            }
         }
     }
 
@@ -246,7 +312,12 @@ mod sampled_tests {
     fn paper_config() -> PriorConfig {
         PriorConfig {
             uniform_arity: true,
-            soft_length: Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: true }),
+            soft_length: Some(SoftLength {
+                loc: 10.0,
+                variance: 20.0,
+                terminal_only_when_completing: true,
+                form: SoftLengthForm::Dsp,
+            }),
             min_length: 4,
             max_length: 30,
             no_inverse_child: true,
@@ -397,8 +468,24 @@ mod sampled_tests {
     fn sampled_lengths_follow_the_distribution_the_prior_defines() {
         let library = full_library();
         for soft in [
-            Some(SoftLength { loc: 10.0, variance: 20.0, terminal_only_when_completing: false }),
-            Some(SoftLength { loc: 10.0, variance: 5.0, terminal_only_when_completing: true }),
+            Some(SoftLength {
+                loc: 10.0,
+                variance: 20.0,
+                terminal_only_when_completing: false,
+                form: SoftLengthForm::Dsp,
+            }),
+            Some(SoftLength {
+                loc: 10.0,
+                variance: 5.0,
+                terminal_only_when_completing: true,
+                form: SoftLengthForm::Dsp,
+            }),
+            Some(SoftLength {
+                loc: 10.0,
+                variance: 5.0,
+                terminal_only_when_completing: true,
+                form: SoftLengthForm::Reference,
+            }),
             None,
         ] {
             let config = PriorConfig {
