@@ -8,6 +8,9 @@
 //!   (`C_TOLERANCE_SCALED_ULPS`; the measurements and the bound are in docs/semantics.md,
 //!   "Backends and how exactly they follow this page").
 
+// The public modules and table that build.rs writes into this test are fixtures, not an API.
+#![allow(missing_docs)]
+
 use arbitrary::Unstructured;
 use dsp_codegen::{FloatType, PolicyFile, Term};
 use dsp_runtime::{Policy, Precision};
