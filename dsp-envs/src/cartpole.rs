@@ -6,15 +6,23 @@ use super::numpy::EnvRng;
 use super::real::Real;
 use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip};
 
+/// Gravitational acceleration, m/s².
 pub const GRAVITY: f64 = 9.8;
+/// The cart's mass, kg.
 pub const MASS_CART: f64 = 1.0;
+/// The pole's mass, kg.
 pub const MASS_POLE: f64 = 0.1;
-/// Half the pole's length.
+/// Half the pole's length, m (the reference's `length`).
 pub const LENGTH: f64 = 0.5;
+/// Force on the cart at action 1, N: the force is `FORCE_MAG * a` with `a` clipped to [-1, 1].
 pub const FORCE_MAG: f64 = 30.0;
+/// The Euler time step, s.
 pub const TAU: f64 = 0.02;
+/// The episode terminates when the cart is farther than this from the centre, m.
 pub const X_THRESHOLD: f64 = 2.4;
 
+/// `CartPoleContinuous-v0` (see the module docs); its state is `[x, x', theta, theta']`, the
+/// observation.
 pub struct CartPoleContinuous {
     spec: EnvSpec,
     state: [f64; 4],
@@ -23,6 +31,7 @@ pub struct CartPoleContinuous {
 }
 
 impl CartPoleContinuous {
+    /// The environment, before its first `reset`.
     pub fn new() -> CartPoleContinuous {
         CartPoleContinuous {
             spec: EnvSpec {
@@ -46,6 +55,8 @@ impl CartPoleContinuous {
         12.0 * 2.0 * std::f64::consts::PI / 360.0
     }
 
+    /// The current state `[x, x', theta, theta']`: cart position (m) and velocity (m/s), pole angle
+    /// from upright (rad) and angular velocity (rad/s), as the reference's `env.state`.
     pub fn state(&self) -> [f64; 4] {
         self.state
     }

@@ -49,7 +49,10 @@ impl Reference {
 /// Precision of the reference's observations (ours carry the same values in `f64`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ObsPrecision {
+    /// The reference returns float32 observations; ours are those values, rounded to f32 and
+    /// widened back to f64.
     F32,
+    /// The reference returns float64 observations; ours are the same f64 values.
     F64,
 }
 
@@ -61,11 +64,13 @@ pub struct EnvSpec {
     /// The implementation this environment reproduces step for step; `None` for a user's own
     /// environment, which reproduces nothing and is named by its id alone.
     pub reference: Option<Reference>,
+    /// How many values an observation has: the length of the buffer `reset` and `step` write.
     pub observation_size: usize,
     /// `(low, high)` of each action dimension; actions are clipped to them.
     pub action_bounds: Vec<(f64, f64)>,
     /// Episodes are truncated after this many steps (the reference's TimeLimit).
     pub max_episode_steps: usize,
+    /// Whether the reference's observations are float32 or float64 (see [`ObsPrecision`]).
     pub observation_precision: ObsPrecision,
     /// `(r_min, r_max)`: the reference trainer's scale for rewards (DSO's `REWARD_SCALE`).
     pub reward_scale: (f64, f64),
@@ -80,6 +85,7 @@ impl EnvSpec {
         qualified_id(self.id, self.reference)
     }
 
+    /// How many action dimensions there are: the length of `action_bounds`.
     pub fn action_size(&self) -> usize {
         self.action_bounds.len()
     }
@@ -88,6 +94,7 @@ impl EnvSpec {
 /// The result of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Step {
+    /// The reward of this step, the reference's value in f64.
     pub reward: f64,
     /// The episode reached a terminal state (the pole fell, the car reached the goal).
     pub terminated: bool,
@@ -96,6 +103,7 @@ pub struct Step {
 }
 
 impl Step {
+    /// The episode is over: terminated or truncated.
     pub fn done(&self) -> bool {
         self.terminated || self.truncated
     }
@@ -108,6 +116,7 @@ impl Step {
 /// stepping allocates nothing. `reset` with the same seed must start the same episode, whatever
 /// happened before: evaluations depend only on (policy, seed).
 pub trait Env: Send {
+    /// The environment's interface: id, sizes, action bounds, time limit and reward scale.
     fn spec(&self) -> &EnvSpec;
     /// Starts an episode from `seed` and writes its first observation.
     fn reset(&mut self, seed: u64, obs: &mut [f64]);
@@ -192,6 +201,8 @@ pub(crate) fn clip(x: f64, low: f64, high: f64) -> f64 {
 /// A built-in environment, as the registry lists it.
 #[derive(Clone, Copy)]
 pub struct Registration {
+    /// The short id, e.g. `MountainCarContinuous-v0`; with `reference` it names the environment
+    /// (two references can share an id).
     pub id: &'static str,
     /// As in [`EnvSpec::reference`].
     pub reference: Option<Reference>,
@@ -201,6 +212,8 @@ pub struct Registration {
 }
 
 impl Registration {
+    /// The id with its reference qualifier where the short id alone means another reference, as
+    /// [`EnvSpec::qualified_id`]; what [`lookup`] and [`make`] accept.
     pub fn qualified_id(&self) -> String {
         qualified_id(self.id, self.reference)
     }
@@ -314,8 +327,20 @@ fn default_reference(id: &str) -> Reference {
 /// Why an environment cannot be made.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum EnvError {
-    Unknown { id: String, known: Vec<String> },
-    NeedsFeature { id: String, feature: &'static str },
+    /// No registered environment has this id (or the qualifier names no reference).
+    Unknown {
+        /// The id as given.
+        id: String,
+        /// The qualified id of every registered environment.
+        known: Vec<String>,
+    },
+    /// The environment is registered but this build lacks the cargo feature its engine needs.
+    NeedsFeature {
+        /// The environment's qualified id.
+        id: String,
+        /// The cargo feature to build with: `box2d` or `bullet`.
+        feature: &'static str,
+    },
 }
 
 impl fmt::Display for EnvError {

@@ -14,10 +14,17 @@ use super::numpy::EnvRng;
 use super::real::Real;
 use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, py_square};
 
+/// The left end of the track: the position is clamped to it, and a car that hits it while
+/// moving left stops (velocity set to 0).
 pub const MIN_POSITION: f64 = -1.2;
+/// The right end of the track: the position is clamped to it.
 pub const MAX_POSITION: f64 = 0.6;
+/// The velocity is clamped to `[-MAX_SPEED, MAX_SPEED]`, position units per step.
 pub const MAX_SPEED: f64 = 0.07;
+/// The episode terminates (+100) when the car is at or right of this position with a
+/// non-negative velocity.
 pub const GOAL_POSITION: f64 = 0.45;
+/// The engine's velocity change per step at force 1 (the action clipped to [-1, 1]).
 pub const POWER: f64 = 0.0015;
 
 /// The change of velocity in one step at `3 * position` under force `force`. Generic so that
@@ -26,6 +33,7 @@ pub fn velocity_change<R: Real>(three_position: R, force: R) -> R {
     force * R::lift(POWER) - R::lift(0.0025) * three_position.cos()
 }
 
+/// `MountainCarContinuous-v0` in one of its two reference behaviours (see the module docs).
 pub struct MountainCarContinuous {
     spec: EnvSpec,
     /// The implementation reproduced (also in `spec`, for users of the trait).
@@ -39,6 +47,8 @@ pub struct MountainCarContinuous {
 }
 
 impl MountainCarContinuous {
+    /// The environment reproducing `reference` (float32 observations for Gymnasium), before its
+    /// first `reset`.
     pub fn new(reference: Reference) -> MountainCarContinuous {
         let precision = match reference {
             Reference::Gym0154 => ObsPrecision::F64,
@@ -63,6 +73,9 @@ impl MountainCarContinuous {
         }
     }
 
+    /// The current state `[position, velocity]`, as the reference's `env.state`: position on the
+    /// track (`MIN_POSITION..=MAX_POSITION`; gravity pulls with `cos(3 * position)`) and velocity
+    /// in position units per step; float32 values in the Gymnasium version after the first step.
     pub fn state(&self) -> [f64; 2] {
         self.state
     }

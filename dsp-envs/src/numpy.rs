@@ -118,6 +118,7 @@ impl Mt19937 {
         self.pos = 0;
     }
 
+    /// The next tempered 32-bit output, as `genrand_int32` (twisting the state every 624 outputs).
     pub fn next_u32(&mut self) -> u32 {
         if self.pos == N {
             self.twist();
@@ -169,6 +170,8 @@ impl RandomState {
         RandomState { mt: Mt19937::from_key(&gym_seed_key(seed)) }
     }
 
+    /// The underlying MT19937, for draws the wrappers here do not cover (advances the same
+    /// stream).
     pub fn mt(&mut self) -> &mut Mt19937 {
         &mut self.mt
     }
@@ -229,10 +232,13 @@ const MIX_MULT_R: u32 = 0x4973_f715;
 /// `numpy.random.SeedSequence(seed)` without spawn keys: its entropy pool.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SeedSequence {
+    /// The four-word entropy pool after mixing, numpy's `SeedSequence.pool`.
     pub pool: [u32; 4],
 }
 
 impl SeedSequence {
+    /// `SeedSequence(seed)` for a non-negative integer seed: its base-2^32 digits, low first, as
+    /// the entropy.
     pub fn new(seed: u128) -> SeedSequence {
         // The seed's base-2^32 digits, low first; `0` is the single word 0.
         let mut entropy = Vec::new();
@@ -305,13 +311,16 @@ const PCG_MULT: u128 = 0x2360_ed05_1fc6_5da4_4385_df64_9fcc_f645;
 /// PCG64 (XSL-RR 128/64) with numpy's buffered 32-bit half-words.
 #[derive(Clone, Debug)]
 pub struct Pcg64 {
+    /// The 128-bit LCG state (numpy's `state["state"]["state"]`).
     pub state: u128,
+    /// The LCG increment, always odd (numpy's `state["state"]["inc"]`).
     pub inc: u128,
     has_uint32: bool,
     uinteger: u32,
 }
 
 impl Pcg64 {
+    /// `PCG64(seq)`: seeded from four 64-bit words of `seq.generate_state`, as numpy seeds it.
     pub fn from_seed_sequence(seq: &SeedSequence) -> Pcg64 {
         let g = seq.generate_state_u64(4);
         let init_state = (u128::from(g[0]) << 64) | u128::from(g[1]);
@@ -323,6 +332,7 @@ impl Pcg64 {
         Pcg64 { state, inc, has_uint32: false, uinteger: 0 }
     }
 
+    /// Advances the LCG and returns the XSL-RR output of the new state, `next_uint64`.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_mul(PCG_MULT).wrapping_add(self.inc);
         let hi = (self.state >> 64) as u64;
@@ -355,6 +365,7 @@ impl Generator {
         Generator { pcg: Pcg64::from_seed_sequence(&SeedSequence::new(u128::from(seed))) }
     }
 
+    /// The underlying PCG64, for draws the methods here do not cover (advances the same stream).
     pub fn pcg(&mut self) -> &mut Pcg64 {
         &mut self.pcg
     }

@@ -8,13 +8,21 @@ use super::numpy::EnvRng;
 use super::real::Real;
 use super::{Env, EnvSpec, ObsPrecision, Reference, SeedCache, Step, TimeLimit, clip, py_square};
 
+/// The angular velocity is clipped to `[-MAX_SPEED, MAX_SPEED]`, rad/s (gym 0.15.4 clips after
+/// the angle update, Gymnasium before).
 pub const MAX_SPEED: f64 = 8.0;
+/// The torque is clipped to `[-MAX_TORQUE, MAX_TORQUE]`, N·m: the action bounds.
 pub const MAX_TORQUE: f64 = 2.0;
+/// The (semi-implicit Euler) time step, s.
 pub const DT: f64 = 0.05;
+/// Gravitational acceleration, m/s² (the reference's default `g`).
 pub const G: f64 = 10.0;
+/// The pendulum's mass, kg.
 pub const M: f64 = 1.0;
+/// The pendulum's length, m.
 pub const L: f64 = 1.0;
 
+/// `Pendulum-v0` or `Pendulum-v1`, by the reference it reproduces (see the module docs).
 pub struct Pendulum {
     spec: EnvSpec,
     /// The implementation reproduced (also in `spec`, for users of the trait).
@@ -52,6 +60,8 @@ pub fn angular_acceleration<R: Real>(reference: Reference, theta: R, u: R) -> R 
 }
 
 impl Pendulum {
+    /// The environment reproducing `reference`: `Pendulum-v0` for gym 0.15.4, `Pendulum-v1` (float32
+    /// observations) for Gymnasium; before its first `reset`.
     pub fn new(reference: Reference) -> Pendulum {
         let (id, precision) = match reference {
             Reference::Gym0154 => ("Pendulum-v0", ObsPrecision::F64),
@@ -75,6 +85,8 @@ impl Pendulum {
         }
     }
 
+    /// The current state `[theta, theta_dot]`, as the reference's `env.state`: the angle from
+    /// upright (rad, not normalized) and the angular velocity (rad/s), float64 in both versions.
     pub fn state(&self) -> [f64; 2] {
         self.state
     }

@@ -38,6 +38,8 @@ struct Episode {
     truncated: Vec<bool>,
 }
 
+/// A `returns` block of a trace: full episodes for seeds `first_seed ..` (one per entry), driven
+/// by `driver`; a return is the f64 sum of the step rewards in step order.
 #[derive(Deserialize)]
 #[allow(dead_code)]
 pub struct Returns {

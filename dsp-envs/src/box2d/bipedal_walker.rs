@@ -87,6 +87,8 @@ struct Outcome {
 }
 
 impl BipedalWalker {
+    /// The environment reproducing `reference`: `BipedalWalker-v2` for gym 0.15.4, `BipedalWalker-v3`
+    /// (float32 observations) for Gymnasium; reset at seed 0, as the reference's constructor does.
     pub fn new(reference: Reference) -> BipedalWalker {
         let (id, precision) = match reference {
             Reference::Gym0154 => ("BipedalWalker-v2", ObsPrecision::F64),

@@ -80,6 +80,8 @@ struct Outcome {
 }
 
 impl LunarLanderContinuous {
+    /// The environment reproducing `reference`: `LunarLanderContinuous-v2` for gym 0.15.4,
+    /// `LunarLanderContinuous-v3` for Gymnasium; reset at seed 0, as the reference's constructor does.
     pub fn new(reference: Reference) -> LunarLanderContinuous {
         let id = match reference {
             Reference::Gym0154 => "LunarLanderContinuous-v2",

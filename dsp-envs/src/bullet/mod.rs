@@ -52,7 +52,9 @@ const TIME_STEP: f64 = 0.0165;
 /// since the reset; the paper's policies read it. `Off` observes as pybullet_envs itself.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TimeFeature {
+    /// The observation ends with `1 - t/max_steps`, as DSO wraps it (the paper's ids).
     On,
+    /// pybullet_envs' own observation, no time feature (the `-notime` ids).
     Off,
 }
 
