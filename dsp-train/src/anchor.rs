@@ -12,26 +12,52 @@ use crate::env::EnvSpec;
 /// Why an anchor file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum AnchorError {
+    /// The text is not JSON of the file's shape (a field missing or of the wrong type).
     #[error("not a dsp-anchor-mlp/1 file: {0}")]
     NotJson(#[source] serde_json::Error),
+    /// The `format` field names another format; it holds that name.
     #[error("format {0:?}: expected \"dsp-anchor-mlp/1\"")]
     Format(String),
     /// A feature of the format this loader does not implement: a field, with its value.
     #[error("{field}{value} is not supported")]
-    Unsupported { field: &'static str, value: String },
+    Unsupported {
+        /// The field's JSON path, e.g. `output.squash`.
+        field: &'static str,
+        /// The value, formatted to follow the field in the message (` "sigmoid"`), or empty.
+        value: String,
+    },
     /// A layer's content, at `layers[layer]`.
     #[error("layers[{layer}]{problem}")]
-    Layer { layer: usize, problem: String },
+    Layer {
+        /// The index of the layer in `layers`.
+        layer: usize,
+        /// What is wrong, formatted to follow `layers[k]`: a field path and the problem.
+        problem: String,
+    },
+    /// The last layer's width or the number of output bounds is not `act_dim`.
     #[error("the last layer has {outputs} outputs and the bounds {bounds}, for act_dim {act_dim}")]
-    Output { outputs: usize, bounds: usize, act_dim: usize },
+    Output {
+        /// The width of the last layer (`obs_dim` when there are no layers).
+        outputs: usize,
+        /// How many `output.low` bounds the file gives.
+        bounds: usize,
+        /// The action size the file declares.
+        act_dim: usize,
+    },
     /// The anchor does not fit the environment it is used in.
     #[error("the anchor (trained on {trained_on}) {reads_or_writes} {count} {what}; {env} has {env_count}")]
     DoesNotFit {
+        /// The `env` the file says the anchor was trained on.
         trained_on: String,
+        /// `reads` (observations do not fit) or `writes` (actions do not fit).
         reads_or_writes: &'static str,
+        /// How many values the anchor reads (without the time feature) or writes.
         count: usize,
+        /// `observations` or `actions`.
         what: &'static str,
+        /// The qualified id of the environment it was used in.
         env: String,
+        /// How many the environment has.
         env_count: usize,
     },
 }
@@ -251,6 +277,7 @@ impl MlpAnchor {
         Ok(())
     }
 
+    /// The number of actions the network writes, one per action dimension of its environment.
     pub fn act_dim(&self) -> usize {
         self.act_dim
     }

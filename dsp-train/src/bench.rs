@@ -15,20 +15,28 @@ use crate::search::run::Silent;
 /// Why the bench could not run (its workload is fixed: only the environment can be wrong).
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
+    /// The environment id is unknown or needs a feature this build lacks.
     #[error(transparent)]
     Env(#[from] env::EnvError),
+    /// The fixed formula did not parse for the environment's observation size.
     #[error(transparent)]
     Infix(#[from] dsp_codegen::infix::InfixError),
+    /// The formula's policy does not fit the environment's interface.
     #[error(transparent)]
     Policy(#[from] dsp_codegen::policy::PolicyError),
+    /// The policy could not be encoded as runtime bytecode.
     #[error(transparent)]
     Encode(#[from] dsp_runtime::EncodeError),
+    /// The encoded bytecode did not decode.
     #[error(transparent)]
     Decode(#[from] dsp_runtime::DecodeError),
+    /// The environment's shipped anchor did not load.
     #[error(transparent)]
     Anchor(#[from] crate::anchor::AnchorError),
+    /// The environment's default configuration, or the anchoring plan over it, is invalid.
     #[error("config: {0}")]
     Config(#[from] crate::config::ConfigError),
+    /// The search workload could not be set up.
     #[error(transparent)]
     Search(#[from] crate::search::SearchError),
 }
@@ -36,13 +44,23 @@ pub enum BenchError {
 /// What `bench` measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Figures {
+    /// The qualified id of the environment measured.
     pub env: String,
+    /// Steps per second of the environment alone, on one thread, with zero actions.
     pub env_steps_per_second: f64,
+    /// Steps per second on one thread with `policy` computing every action through the runtime.
     pub policy_steps_per_second: f64,
+    /// The infix formula of that policy, the same for every action dimension.
     pub policy: String,
+    /// Sampled expressions per second of the search (its budget of 25 batches over the
+    /// wall-clock time), on `threads` threads.
     pub expressions_per_second: f64,
+    /// How many search iterations ran, of a budget of 25 batches of the default configuration.
     pub iterations: usize,
+    /// The size of the rayon pool the search ran in.
     pub threads: usize,
+    /// The fraction of the sampled expressions scored for the first time (the others were cached),
+    /// in [0, 1].
     pub unique_fraction: f64,
 }
 

@@ -32,19 +32,26 @@ pub struct SearchConfig {
     pub entropy_weight: f64,
     /// Decay of the entropy bonus along the expression (gamma; 1 is the plain bonus).
     pub entropy_gamma: f64,
+    /// Adam's step size for the generator's parameters.
     pub learning_rate: f64,
     /// LSTM units.
     pub hidden: usize,
+    /// The ops and constants the generator samples from.
     pub library: LibraryConfig,
+    /// The priors and constraints on sampled expressions.
     pub prior: PriorConfig,
     /// Episodes per reward while training, on seeds `train_seed + i`, disjoint from the
     /// evaluation seeds.
     pub train_episodes: usize,
+    /// The first training seed (see `train_episodes`); constant optimization also uses seeds
+    /// from here.
     pub train_seed: u64,
     /// Scale rewards to `(R - r_min)/(r_max - r_min)` with the environment's reference scale
     /// before the policy gradient, as the reference trainer does.
     pub scale_rewards: bool,
+    /// DSP^o, fitting the best expression's constants after the search.
     pub constant_optimization: ConstantOptimization,
+    /// The held-out evaluation of the final policy.
     pub evaluation: EvaluationConfig,
     /// Expressions kept in the hall of fame.
     pub hall_of_fame: usize,
@@ -58,7 +65,9 @@ pub struct SearchConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LibraryConfig {
+    /// The runtime ops by name (`add`, `sin`, ...; dsp-runtime's op table), each at most once.
     pub ops: Vec<String>,
+    /// The constant tokens, each finite and listed at most once.
     pub constants: Vec<f64>,
 }
 
@@ -66,6 +75,7 @@ pub struct LibraryConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConstantOptimization {
+    /// Whether constant optimization runs at all (`--no-constant-optimization` turns it off).
     pub enabled: bool,
     /// Episodes per objective evaluation, on seeds `train_seed + i`.
     pub episodes: usize,
@@ -74,6 +84,7 @@ pub struct ConstantOptimization {
     /// The optimized constants must also do better on these episodes, seeds
     /// `validation_seed + i`, disjoint from training and evaluation.
     pub validation_episodes: usize,
+    /// The first validation seed (see `validation_episodes`).
     pub validation_seed: u64,
 }
 
@@ -81,7 +92,10 @@ pub struct ConstantOptimization {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvaluationConfig {
+    /// How many held-out episodes the final policy is scored on.
     pub episodes: usize,
+    /// The first evaluation seed: episodes run on `first_seed + i`, disjoint from the training
+    /// and validation seeds.
     pub first_seed: u64,
 }
 
@@ -150,7 +164,10 @@ impl Default for EvaluationConfig {
 /// A configuration problem, named by its JSON path (or the flag it came from).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ConfigError {
+    /// Where the problem is: a JSON path (`prior.min_length`, prefixed by the file's name when
+    /// it came from a file) or a flag (`--fix`).
     pub path: String,
+    /// What is wrong there.
     pub message: String,
 }
 
@@ -396,6 +413,8 @@ impl Default for AnchoringConfig {
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SoftLength {
+    /// The position (1-based) where the penalty is zero: binary tokens after it and terminals
+    /// before it are penalized; finite.
     pub loc: f64,
     /// sigma^2.
     pub variance: f64,
@@ -410,9 +429,11 @@ pub struct SoftLength {
 pub struct PriorConfig {
     /// Add -log(n_k) to every token of arity k (n_k tokens of that arity).
     pub uniform_arity: bool,
+    /// The soft length prior; `None` applies none.
     pub soft_length: Option<SoftLength>,
     /// Expressions have `min_length..=max_length` tokens.
     pub min_length: usize,
+    /// See `min_length`; at most 256.
     pub max_length: usize,
     /// The child of a unary op is not its inverse (no `log(exp(x))`).
     pub no_inverse_child: bool,
@@ -425,6 +446,7 @@ pub struct PriorConfig {
 /// A dimension fixed beforehand, as [`AnchoringConfig::fixed`] gives it.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Fixed {
+    /// The dimension is the anchor network's action.
     Anchor,
     /// An expression; `zero` is the constant 0, so that the policy stays fully symbolic.
     Expr(Expr),
@@ -513,9 +535,13 @@ impl AnchoringConfig {
 /// What the command line may set over the defaults and the config file.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Overrides {
+    /// `--seed`: replaces [`SearchConfig::seed`].
     pub seed: Option<u64>,
+    /// `--budget`: replaces [`SearchConfig::budget`].
     pub budget: Option<usize>,
+    /// `--restarts`: replaces [`SearchConfig::restarts`].
     pub restarts: Option<usize>,
+    /// `--no-constant-optimization`: turns [`ConstantOptimization::enabled`] off.
     pub no_constant_optimization: bool,
     /// `builtin`, `none`, or the name of the anchor file in the search directory.
     pub anchor: Option<String>,
@@ -534,18 +560,30 @@ fn excerpt(text: &str) -> String {
 /// Why ops and constants are not a library.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum LibraryError {
+    /// An op name the runtime's op table does not have.
     #[error("unknown op {name:?}; known: {known}")]
-    UnknownOp { name: String, known: String },
+    UnknownOp {
+        /// The name as given.
+        name: String,
+        /// Every op name of the table, comma-separated.
+        known: String,
+    },
+    /// An op appears twice in `ops`; it holds the name.
     #[error("op {0:?} is listed twice")]
     DuplicateOp(String),
+    /// A constant is NaN or infinite.
     #[error("constant {0} is not finite")]
     NonFiniteConstant(f64),
+    /// A constant appears twice (the same bits) in `constants`.
     #[error("constant {0} is listed twice")]
     DuplicateConstant(f64),
+    /// The environment's observation size, as the number of inputs, is 0 or more than 255.
     #[error("{0} inputs: a library has 1 to 255")]
     Inputs(usize),
+    /// No op of arity 1 or more: no expression could combine anything.
     #[error("the library has no operator")]
     NoOperator,
+    /// Ops, constants and inputs together are more than 250 tokens; it holds their number.
     #[error("{0} tokens: a library has at most 250")]
     TooManyTokens(usize),
 }
@@ -587,13 +625,19 @@ pub fn check_library(ops: &[String], consts: &[f64], n_inputs: usize) -> Result<
 
 /// The largest counts a configuration may give.
 pub struct Limits {
+    /// The most [`SearchConfig::restarts`].
     pub restarts: usize,
+    /// The most [`SearchConfig::batch_size`].
     pub batch_size: usize,
+    /// The most [`SearchConfig::budget`].
     pub budget: usize,
     /// Episodes of any kind: training, evaluation, validation.
     pub episodes: usize,
+    /// The most [`ConstantOptimization::evaluations`].
     pub evaluations: usize,
+    /// The most [`SearchConfig::hall_of_fame`].
     pub hall_of_fame: usize,
+    /// The most [`LibraryConfig::constants`].
     pub constants: usize,
 }
 

@@ -13,16 +13,37 @@ use crate::rollout::{Episode, ReturnStats, RuntimeController, run_episode};
 /// Why a policy cannot be evaluated in an environment.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// The environment cannot be made (unknown, or its feature is not built).
     #[error(transparent)]
     Env(#[from] EnvError),
+    /// The policy's input or action count differs from the environment's.
     #[error(
         "the policy reads {inputs} inputs and writes {actions} actions; {env} has {observations} observations and {env_actions} actions"
     )]
-    DoesNotFit { inputs: usize, actions: usize, env: String, observations: usize, env_actions: usize },
+    DoesNotFit {
+        /// The policy's observation size.
+        inputs: usize,
+        /// The policy's action dimensions.
+        actions: usize,
+        /// The environment's qualified id.
+        env: String,
+        /// The environment's observation size.
+        observations: usize,
+        /// The environment's action dimensions.
+        env_actions: usize,
+    },
+    /// The policy does not encode in the requested precision (a constant or bound overflows f32).
     #[error("the policy cannot run in {precision}: {source}")]
-    Precision { precision: &'static str, source: dsp_runtime::EncodeError },
+    Precision {
+        /// The precision's name, `f32` or `f64`.
+        precision: &'static str,
+        /// The runtime encoder's refusal.
+        source: dsp_runtime::EncodeError,
+    },
+    /// A hybrid policy's anchor network does not fit the environment.
     #[error("anchor: {0}")]
     Anchor(#[from] AnchorError),
+    /// CMA-ES could not be set up for constant optimization; it holds the optimizer's error.
     #[error("constant optimization: {0}")]
     Optimizer(String),
 }

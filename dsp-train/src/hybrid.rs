@@ -16,17 +16,25 @@ use crate::anchor::{AnchorScratch, MlpAnchor};
 /// Where one action dimension comes from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Source {
+    /// An expression over the observation, run by dsp-runtime and clipped to the bounds.
     Expr(Expr),
+    /// The anchor network's action for this dimension.
     Anchor,
+    /// Always 0.
     Zero,
 }
 
 /// A policy assembled from expressions, an anchor and zeros.
 #[derive(Clone, Debug)]
 pub struct Hybrid {
+    /// How many values an observation has; expressions read `s1..=sN` of them.
     pub observation_size: usize,
+    /// `(low, high)` of each action dimension, the environment's; expression dimensions are
+    /// clipped to them.
     pub bounds: Vec<(f64, f64)>,
+    /// Where each action dimension comes from, one per dimension.
     pub sources: Vec<Source>,
+    /// The network behind the [`Source::Anchor`] dimensions; `None` when there are none.
     pub anchor: Option<Arc<MlpAnchor>>,
 }
 

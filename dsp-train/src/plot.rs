@@ -6,6 +6,7 @@
 /// How a series is drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Style {
+    /// A full-strength line in the restart's colour (e.g. the best-so-far reward).
     Solid,
     /// A lighter, thinner line (e.g. the quantile under the best-so-far).
     Faint,
@@ -14,10 +15,13 @@ pub enum Style {
 /// One line of the chart.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Series {
+    /// The text shown for the series in the legend.
     pub label: String,
+    /// `(x, y)` in data units, joined in order by straight segments.
     pub points: Vec<(f64, f64)>,
     /// Picks the colour.
     pub restart: usize,
+    /// How the line is drawn.
     pub style: Style,
 }
 

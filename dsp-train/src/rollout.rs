@@ -25,6 +25,8 @@ pub struct RuntimeController<'a, T> {
 }
 
 impl<'a, T: Precision> RuntimeController<'a, T> {
+    /// A controller for `policy`, its buffers sized from the policy once, so acting allocates
+    /// nothing.
     pub fn new(policy: Policy<'a, T>) -> Self {
         RuntimeController {
             obs: vec![T::ZERO; policy.n_inputs()],
@@ -53,8 +55,11 @@ impl<T: Precision> Controller for RuntimeController<'_, T> {
 /// The outcome of one episode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Episode {
+    /// The sum of the step rewards, in step order.
     pub total_reward: f64,
+    /// How many steps the episode ran, the terminating or truncating one included.
     pub steps: usize,
+    /// Whether it ended in a terminal state; `false` when it was truncated at the time limit.
     pub terminated: bool,
 }
 
@@ -96,15 +101,20 @@ pub fn mean_return(env: &mut dyn Env, controller: &mut dyn Controller, seeds: &[
 /// Statistics of episode returns.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReturnStats {
+    /// How many returns the statistics are over.
     pub episodes: usize,
+    /// The mean of the returns.
     pub mean: f64,
     /// Population standard deviation (as the paper reports).
     pub std: f64,
+    /// The lowest return.
     pub min: f64,
+    /// The highest return.
     pub max: f64,
 }
 
 impl ReturnStats {
+    /// The statistics of `returns`; of no returns, the mean and std are NaN.
     pub fn of(returns: &[f64]) -> ReturnStats {
         let n = returns.len() as f64;
         let mean = returns.iter().sum::<f64>() / n;

@@ -11,13 +11,17 @@ use crate::env::real::Real;
 /// The most state variables differentiated at once.
 pub const DIM: usize = 4;
 
+/// A value and its partial derivatives with respect to the state variables (up to [`DIM`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dual {
+    /// The function's value at the point of evaluation.
     pub value: f64,
+    /// `grad[i]` is the derivative with respect to the `i`-th variable; unused entries are 0.
     pub grad: [f64; DIM],
 }
 
 impl Dual {
+    /// A constant: `value` with every derivative 0.
     pub fn constant(value: f64) -> Dual {
         Dual { value, grad: [0.0; DIM] }
     }

@@ -23,31 +23,49 @@ use dual::Dual;
 /// The environments with closed-form dynamics.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Model {
+    /// `CartPoleContinuous-v0`; state `[x, x_dot, theta, theta_dot]`.
     CartPole,
+    /// `Pendulum-v0` or `Pendulum-v1`, by the reference; state `[theta, theta_dot]`.
     Pendulum(Reference),
+    /// `MountainCarContinuous-v0` in either reference; state `[position, velocity]`, in
+    /// discrete time (the change per step).
     MountainCar(Reference),
 }
 
 /// Why an analysis cannot be done.
 #[derive(Debug, thiserror::Error)]
 pub enum StabilityError {
+    /// The environment id is unknown.
     #[error(transparent)]
     Env(#[from] env::EnvError),
+    /// The environment is not one of the [`Model`]s; it holds its id.
     #[error(
         "{0} has no closed-form dynamics here; stability analysis covers CartPoleContinuous-v0, Pendulum-v0/v1 and MountainCarContinuous-v0"
     )]
     NoDynamics(String),
+    /// The policy does not read the environment's observation or does not write one action.
     #[error(
         "the policy reads {inputs} inputs and writes {actions} actions; the environment has {observations} observations and 1 action"
     )]
-    DoesNotFit { inputs: usize, actions: usize, observations: usize },
+    DoesNotFit {
+        /// The policy's observation size.
+        inputs: usize,
+        /// The policy's action dimensions.
+        actions: usize,
+        /// The environment's observation size.
+        observations: usize,
+    },
+    /// The policy does not encode as runtime bytecode.
     #[error(transparent)]
     Encode(#[from] dsp_runtime::EncodeError),
+    /// The encoded bytecode did not decode.
     #[error(transparent)]
     Decode(#[from] dsp_runtime::DecodeError),
 }
 
 impl Model {
+    /// The model of the environment `env_id` (qualified or not); an error for an unknown id or
+    /// one without closed-form dynamics.
     pub fn for_env(env_id: &str) -> Result<Model, StabilityError> {
         let registration = env::lookup(env_id)?;
         match (registration.id, registration.reference) {
@@ -58,6 +76,7 @@ impl Model {
         }
     }
 
+    /// The state variables in order, as the analysis names them.
     pub fn state_names(&self) -> &'static [&'static str] {
         match self {
             Model::CartPole => &["x", "x_dot", "theta", "theta_dot"],
@@ -102,7 +121,9 @@ impl Model {
 /// An eigenvalue.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Eigenvalue {
+    /// The real part: the growth rate of the mode (1/s; per step for the mountain car).
     pub re: f64,
+    /// The imaginary part: the mode's angular frequency, same units.
     pub im: f64,
 }
 
@@ -118,6 +139,7 @@ pub enum Verdict {
 }
 
 impl Verdict {
+    /// The verdict in words, as `dsp-train stability` prints it.
     pub fn name(self) -> &'static str {
         match self {
             Verdict::Stable => "locally asymptotically stable",
@@ -144,16 +166,22 @@ impl Verdict {
 pub struct Linearization {
     /// Row-major Jacobian of dx/dt with respect to the state.
     pub jacobian: Vec<Vec<f64>>,
+    /// The Jacobian's eigenvalues, by real part, largest first.
     pub eigenvalues: Vec<Eigenvalue>,
+    /// What the eigenvalues say about the equilibrium.
     pub verdict: Verdict,
 }
 
 /// The outcome of [`analyze`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Analysis {
+    /// The environment id as given.
     pub env: String,
+    /// Its closed-form dynamics.
     pub model: Model,
+    /// The nominal equilibrium state, in the order of [`Model::state_names`].
     pub equilibrium: Vec<f64>,
+    /// What that state is, in words (`pendulum upright, at rest`).
     pub equilibrium_description: &'static str,
     /// The policy's expression value at the equilibrium, before the action rule.
     pub raw_action: f64,
@@ -179,8 +207,11 @@ pub struct Analysis {
 /// The closed loop's equilibrium near the nominal one.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ShiftedEquilibrium {
+    /// The equilibrium state, in the order of [`Model::state_names`].
     pub state: Vec<f64>,
+    /// The policy's action there.
     pub action: f64,
+    /// The closed loop linearized there.
     pub controlled: Linearization,
 }
 
@@ -336,6 +367,7 @@ pub struct Portrait {
 }
 
 impl Portrait {
+    /// The fraction of the grid's initial conditions that succeeded, in [0, 1].
     pub fn fraction(&self) -> f64 {
         let n = self.cells.iter().map(Vec::len).sum::<usize>() as f64;
         self.cells.iter().flatten().filter(|&&c| c).count() as f64 / n
