@@ -52,16 +52,44 @@ pub struct RoundRecord {
 /// Why round records do not fit a plan.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    /// A token of a record's `prefix` is no term dsp-codegen knows.
     #[error("round {round}: unknown token {token:?}")]
-    UnknownToken { round: usize, token: String },
+    UnknownToken {
+        /// The record's round number, from 1.
+        round: usize,
+        /// The token as recorded.
+        token: String,
+    },
+    /// A record's prefix tokens are not a valid expression over the environment's inputs.
     #[error("round {round}: {source}")]
-    Expression { round: usize, source: dsp_codegen::ExprError },
+    Expression {
+        /// The record's round number, from 1.
+        round: usize,
+        /// Why the tokens are not an expression.
+        source: dsp_codegen::ExprError,
+    },
+    /// More rounds are recorded than the plan has.
     #[error("{recorded} rounds recorded, the plan has {planned}")]
-    TooMany { recorded: usize, planned: usize },
+    TooMany {
+        /// How many records there are.
+        recorded: usize,
+        /// How many rounds the plan has.
+        planned: usize,
+    },
+    /// A record is not the round the plan has at its place: another round number or dimension.
     #[error(
         "round {round} searched dimension {dim}, the plan says round {round_planned} searches dimension {dim_planned}"
     )]
-    OtherDimension { round: usize, dim: usize, round_planned: usize, dim_planned: usize },
+    OtherDimension {
+        /// The record's round number, from 1.
+        round: usize,
+        /// The dimension the record searched, from 1.
+        dim: usize,
+        /// The round number the plan has at that place, from 1.
+        round_planned: usize,
+        /// The dimension the plan searches in that round, from 1.
+        dim_planned: usize,
+    },
 }
 
 impl RoundRecord {

@@ -109,6 +109,7 @@ pub struct Optimized {
     pub exprs: Vec<Expr>,
     /// Mean return on the optimization episodes before and after.
     pub before: f64,
+    /// See `before`: the mean return of `exprs`.
     pub after: f64,
     /// Objective evaluations spent.
     pub evaluations: usize,

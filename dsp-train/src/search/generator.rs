@@ -68,6 +68,7 @@ pub struct Generator {
 /// A sampled expression.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
+    /// The expression in prefix order, as indices into the [`super::library::Library`].
     pub tokens: Vec<u8>,
     /// The discounted entropy `sum_t gamma^t H_t` of the distributions it was sampled from.
     pub entropy: f64,
@@ -129,14 +130,18 @@ impl Generator {
         Generator { shape, params, parent_slot }
     }
 
+    /// Every weight and bias in one vector, `[Wx | Wh | b | Wo | bo]`, each row-major with the
+    /// gate or token index fastest (what the optimizer steps and a checkpoint stores).
     pub fn params(&self) -> &[f64] {
         &self.params
     }
 
+    /// The parameters to change in place (the optimizer's step, a restored checkpoint).
     pub fn params_mut(&mut self) -> &mut [f64] {
         &mut self.params
     }
 
+    /// The number of LSTM units (H).
     pub fn hidden(&self) -> usize {
         self.shape.hidden
     }
@@ -436,6 +441,7 @@ fn sample_categorical(logits: &[f64], adjust: &[f64], weights: &mut [f64], rng: 
 /// Adam as TensorFlow's `AdamOptimizer` applies it (the reference's optimizer).
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Adam {
+    /// The step size (alpha), before the bias correction of each step.
     pub learning_rate: f64,
     m: Vec<f64>,
     v: Vec<f64>,
@@ -447,6 +453,7 @@ impl Adam {
     const BETA2: f64 = 0.999;
     const EPSILON: f64 = 1e-8;
 
+    /// An optimizer for `size` parameters, its moment estimates at zero.
     pub fn new(size: usize, learning_rate: f64) -> Adam {
         Adam { learning_rate, m: vec![0.0; size], v: vec![0.0; size], t: 0 }
     }

@@ -6,13 +6,16 @@ use dsp_runtime::{Op, Token};
 /// One token of the library.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum LibraryToken {
+    /// A runtime op; its arity is the op's.
     Op(Op),
     /// 0-based input index: `Input(0)` is `s1`.
     Input(u8),
+    /// A constant of the library, a leaf.
     Const(f64),
 }
 
 impl LibraryToken {
+    /// How many children the token takes: the op's arity, 0 for inputs and constants.
     pub fn arity(self) -> usize {
         match self {
             LibraryToken::Op(op) => usize::from(op.arity()),
@@ -20,6 +23,8 @@ impl LibraryToken {
         }
     }
 
+    /// The token as text: the op's name, `s1`-style for an input, the constant as dsp-codegen
+    /// prints numbers.
     pub fn name(self) -> String {
         match self {
             LibraryToken::Op(op) => op.name().to_string(),
@@ -50,26 +55,32 @@ impl Library {
         Ok(Library { tokens, consts: consts.to_vec(), n_inputs })
     }
 
+    /// How many tokens there are: ops, constants and inputs.
     pub fn len(&self) -> usize {
         self.tokens.len()
     }
 
+    /// Whether there are no tokens (a checked library always has some).
     pub fn is_empty(&self) -> bool {
         self.tokens.is_empty()
     }
 
+    /// The token at `index`; panics when `index` is not below [`Library::len`].
     pub fn token(&self, index: u8) -> LibraryToken {
         self.tokens[usize::from(index)]
     }
 
+    /// Every token in index order: ops, then constants, then inputs.
     pub fn tokens(&self) -> &[LibraryToken] {
         &self.tokens
     }
 
+    /// How many inputs (`s1..`) the library has: the observation size.
     pub fn n_inputs(&self) -> usize {
         self.n_inputs
     }
 
+    /// The arity of the token at `index`.
     pub fn arity(&self, index: u8) -> usize {
         self.token(index).arity()
     }

@@ -32,28 +32,61 @@ use run::{Observer, RewardCache, RunState, Scored, Stage};
 /// Why a search cannot start or go on.
 #[derive(Debug, thiserror::Error)]
 pub enum SearchError {
+    /// The environment cannot be made (unknown, or its feature is not built).
     #[error(transparent)]
     Env(#[from] env::EnvError),
+    /// The configuration is invalid.
     #[error("config: {0}")]
     Config(#[from] crate::config::ConfigError),
+    /// The configured ops and constants are not a library over the environment's inputs.
     #[error("config: library: {0}")]
     Library(#[from] library::LibraryError),
+    /// A held-out evaluation or constant optimization failed.
     #[error(transparent)]
     Eval(#[from] EvalError),
+    /// The recorded rounds do not fit the plan (a resumed multi-action search).
     #[error(transparent)]
     Records(#[from] anchoring::RecordError),
+    /// [`Search::new`] or [`Search::single`] on an environment with more than one action
+    /// dimension, which needs the anchoring rounds.
     #[error(
         "{env} has {actions} action dimensions: they are found one at a time, against an anchor (see docs/anchoring.md)"
     )]
-    MultiAction { env: String, actions: usize },
+    MultiAction {
+        /// The environment's id.
+        env: String,
+        /// Its action dimensions.
+        actions: usize,
+    },
+    /// The dimension to search is out of range, or the frame has another number of dimensions
+    /// than the environment.
     #[error("dimension {dim} of a {actions}-action policy for {env}")]
-    NoSuchDimension { dim: usize, actions: usize, env: String },
+    NoSuchDimension {
+        /// The dimension asked for, from 1.
+        dim: usize,
+        /// The frame's action dimensions.
+        actions: usize,
+        /// The environment's id.
+        env: String,
+    },
+    /// A round number past the plan's last; it holds the number, from 1.
     #[error("the plan has no round {0}")]
     NoSuchRound(usize),
+    /// Saved run states of a round to resume are for another number of restarts.
     #[error("round {round}: the saved states have {saved} restarts, the config {restarts}")]
-    SavedStates { round: usize, saved: usize, restarts: usize },
+    SavedStates {
+        /// The round, from 1.
+        round: usize,
+        /// How many run states were saved.
+        saved: usize,
+        /// [`SearchConfig::restarts`].
+        restarts: usize,
+    },
+    /// No run has scored an expression, so there is no best one.
     #[error("no expression was evaluated")]
     NothingEvaluated,
+    /// The final steps were asked for while some dimension still comes from the anchor (or is
+    /// zero): the result would not be a symbolic policy.
     #[error("the policy is not fully symbolic yet: some dimensions still come from the anchor")]
     NotSymbolic,
     /// What the [`rounds::Host`] around the search failed at, in its words.
@@ -63,9 +96,13 @@ pub enum SearchError {
 
 /// A configured search for one action dimension of a policy in one environment.
 pub struct Search {
+    /// The configuration, validated.
     pub config: SearchConfig,
+    /// The environment searched in.
     pub registration: Registration,
+    /// Its interface.
     pub spec: EnvSpec,
+    /// The tokens sampled: the configured ops and constants, and the environment's inputs.
     pub library: Library,
     /// The policy the candidates slot into: the other dimensions' sources.
     pub frame: Hybrid,
@@ -363,12 +400,17 @@ pub fn evaluation_of(s: &ReturnStats, c: &SearchConfig) -> Evaluation {
 /// One round of a multi-action search.
 #[derive(Clone, Debug)]
 pub struct RoundResult {
+    /// The dimension searched, from 0.
     pub dim: usize,
+    /// The restart the best expression came from.
     pub restart: usize,
+    /// The best expression, in library tokens, with its training reward.
     pub found: Scored,
+    /// The same expression as dsp-codegen's `Expr`.
     pub expr: dsp_codegen::Expr,
     /// The policy after the round: expressions so far, anchor for the rest.
     pub hybrid: Hybrid,
+    /// The held-out returns of `hybrid` (the configured evaluation episodes).
     pub heldout: ReturnStats,
 }
 
@@ -380,7 +422,11 @@ pub struct Finished {
     pub restart: usize,
     /// The expression the search found (before constant optimization).
     pub found: Scored,
+    /// The held-out returns of the expression found, before constant optimization.
     pub heldout_before: ReturnStats,
+    /// The held-out returns of the final policy: with the optimized constants when they were
+    /// kept, else the same as `heldout_before`.
     pub heldout_after: ReturnStats,
+    /// What constant optimization did; `None` when it is disabled.
     pub optimization: Option<constants::Optimized>,
 }

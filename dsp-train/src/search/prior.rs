@@ -20,6 +20,7 @@ pub fn inverse(op: Op) -> Option<Op> {
     }
 }
 
+/// Whether `op` is trigonometric (`sin`, `cos`): what the no-nested-trig constraint counts.
 pub fn is_trig(op: Op) -> bool {
     matches!(op, Op::Sin | Op::Cos)
 }
@@ -55,11 +56,14 @@ impl Default for PartialTree {
 /// The generator's inputs for the next token: its parent and its left sibling.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Relatives {
+    /// The parent's library index; `None` for the root.
     pub parent: Option<u8>,
+    /// The left sibling's library index when the next token is a second operand; else `None`.
     pub sibling: Option<u8>,
 }
 
 impl PartialTree {
+    /// The tokens sampled so far, in prefix order, as library indices.
     pub fn tokens(&self) -> &[u8] {
         &self.tokens
     }
@@ -69,10 +73,12 @@ impl PartialTree {
         self.dangling
     }
 
+    /// Whether the tokens form a whole expression (no operand missing).
     pub fn is_complete(&self) -> bool {
         self.dangling == 0
     }
 
+    /// The next token's parent and left sibling, the generator's inputs for it.
     pub fn relatives(&self) -> Relatives {
         match self.open.last() {
             None => Relatives { parent: None, sibling: None },
@@ -132,6 +138,8 @@ pub struct Prior {
 }
 
 impl Prior {
+    /// The priors of `config` over the tokens of `library` (the uniform-arity adjustment computed
+    /// once, here).
     pub fn new(library: &Library, config: PriorConfig) -> Prior {
         let arities: Vec<usize> = library.tokens().iter().map(|t| t.arity()).collect();
         let count = |k: usize| arities.iter().filter(|&&a| a == k).count() as f64;
@@ -139,6 +147,7 @@ impl Prior {
         Prior { config, arity_logits, arities, kinds: library.tokens().to_vec() }
     }
 
+    /// The priors and constraints this applies.
     pub fn config(&self) -> &PriorConfig {
         &self.config
     }

@@ -56,6 +56,7 @@ impl RewardFunction {
             .unwrap_or_else(|| panic!("{} is not available in this build", self.registration.qualified_id()))
     }
 
+    /// The seeds of the training episodes every expression is scored on.
     pub fn seeds(&self) -> &[u64] {
         &self.seeds
     }

@@ -57,6 +57,7 @@ pub struct Stopped {
     pub dim: usize,
     /// The round's best expression so far, as scored and as text.
     pub best: Scored,
+    /// See `best`: the expression in infix, as dsp-codegen prints it.
     pub expr: String,
     /// The policy it completes, if every other dimension is an expression.
     pub policy: Option<PolicyFile>,
@@ -64,9 +65,13 @@ pub struct Stopped {
 
 /// A configured search over every round of a plan.
 pub struct Rounds {
+    /// The environment searched in.
     pub registration: Registration,
+    /// Its interface.
     pub spec: EnvSpec,
+    /// The configuration every round's search uses.
     pub config: SearchConfig,
+    /// Which dimension each round searches, and what the others start as.
     pub plan: Plan,
 }
 

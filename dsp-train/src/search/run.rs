@@ -17,6 +17,7 @@ use crate::config::SearchConfig;
 /// One row of the training log.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IterationLog {
+    /// The iteration's number, from 1 (iterations done, this one included).
     pub iteration: usize,
     /// Expressions sampled so far in this run.
     pub expressions: usize,
@@ -30,6 +31,7 @@ pub struct IterationLog {
     pub screened: usize,
     /// Mean over the batch of the discounted entropy of the sampling distributions.
     pub entropy: f64,
+    /// Mean number of tokens of the batch's samples.
     pub mean_length: f64,
     /// Distinct expressions in the batch.
     pub unique: usize,
@@ -42,6 +44,7 @@ pub struct IterationLog {
 /// An expression and its reward.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scored {
+    /// The expression in prefix order, as indices into the run's library.
     pub tokens: Vec<u8>,
     /// Mean return over the training episodes.
     pub reward: f64,
@@ -50,6 +53,8 @@ pub struct Scored {
 /// The best distinct expressions seen, by reward, then by length.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct HallOfFame {
+    /// Best first: by reward, then shorter first; no two with the same tokens, at most the
+    /// configured `hall_of_fame` entries.
     pub entries: Vec<Scored>,
 }
 
@@ -69,6 +74,7 @@ impl HallOfFame {
         self.entries.truncate(capacity);
     }
 
+    /// The best entry; `None` before anything was scored.
     pub fn best(&self) -> Option<&Scored> {
         self.entries.first()
     }
@@ -77,17 +83,25 @@ impl HallOfFame {
 /// Everything a run needs to continue exactly where it stopped.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunState {
+    /// Which restart this is, from 0: its seed is the search's `seed + restart`.
     pub restart: usize,
     /// Iterations done.
     pub iteration: usize,
+    /// The LSTM, with its parameters as trained so far.
     pub generator: Generator,
+    /// The optimizer, with its moment estimates and step count.
     pub adam: Adam,
+    /// The run's random stream (sampling), where it stands.
     pub rng: ChaCha12Rng,
+    /// The best expressions seen in this run.
     pub hall: HallOfFame,
+    /// One row per iteration done.
     pub log: Vec<IterationLog>,
 }
 
 impl RunState {
+    /// The state before the first iteration of restart `restart`: a fresh generator drawn from the
+    /// restart's seed, nothing scored.
     pub fn new(config: &SearchConfig, library: &Library, restart: usize) -> RunState {
         let mut rng = ChaCha12Rng::seed_from_u64(config.seed.wrapping_add(restart as u64));
         let generator = Generator::new(library, config.hidden, &mut rng);
@@ -95,6 +109,7 @@ impl RunState {
         RunState { restart, iteration: 0, generator, adam, rng, hall: HallOfFame::default(), log: Vec::new() }
     }
 
+    /// The run's best expression so far (the hall of fame's first).
     pub fn best(&self) -> Option<&Scored> {
         self.hall.best()
     }
@@ -116,13 +131,27 @@ pub trait Observer: Sync {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
     /// Held-out episodes of the policy as found.
-    HeldOut { episodes: usize },
+    HeldOut {
+        /// How many held-out episodes.
+        episodes: usize,
+    },
     /// Constant optimization: objective evaluations done of the most it may spend.
-    ConstantOptimization { evaluations: usize, of: usize },
+    ConstantOptimization {
+        /// Objective evaluations done.
+        evaluations: usize,
+        /// The most it may spend (the configured `evaluations`).
+        of: usize,
+    },
     /// The optimized constants checked on validation episodes.
-    Validation { episodes: usize },
+    Validation {
+        /// How many validation episodes.
+        episodes: usize,
+    },
     /// Held-out episodes of the policy with optimized constants.
-    HeldOutOptimized { episodes: usize },
+    HeldOutOptimized {
+        /// How many held-out episodes.
+        episodes: usize,
+    },
 }
 
 /// An observer that reports nothing and never stops a run: for library users and tests.
@@ -157,14 +186,18 @@ pub fn risk_seeking_selection(rewards: &[f64], epsilon: f64) -> (f64, Vec<(usize
 /// bound (the evaluation stopped once the bound fell under the threshold that mattered).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Outcome {
+    /// The reward, computed over every training episode.
     Exact(f64),
+    /// A bound the reward is at most, below the threshold when scoring stopped.
     Below(f64),
 }
 
 /// Scores expressions: a pure function of the token sequence. `Worker` is per-thread state
 /// (environment instances), so that scoring runs in parallel without sharing.
 pub trait Scorer: Sync {
+    /// One thread's scoring state.
     type Worker;
+    /// A fresh worker; scoring a batch makes one per parallel task.
     fn worker(&self) -> Self::Worker;
     /// The expression's reward; a scorer may instead return `Below(b)` as soon as it can prove
     /// the reward is at most `b < threshold()` (the threshold may rise while it runs).
@@ -190,6 +223,7 @@ pub struct RewardCache {
 }
 
 impl RewardCache {
+    /// An empty cache, as a run starts (or resumes) with.
     pub fn new() -> RewardCache {
         RewardCache { scores: HashMap::new() }
     }
