@@ -1,4 +1,3 @@
-#![cfg(feature = "box2d")]
 //! Replays the reference trajectories of the Box2D environments (`scripts/record_traces.py`,
 //! committed under `tests/traces/`) through the native ones.
 //!
@@ -16,6 +15,7 @@
 //!   fixed policies.
 //!
 //! Run with `-- --nocapture` to see the measured figures.
+#![cfg(feature = "box2d")]
 
 use dsp_envs::{self as env, Env, Step};
 use dsp_train::anchor::MlpAnchor;

@@ -1,4 +1,3 @@
-#![cfg(feature = "bullet")]
 //! Replays the reference trajectories of the Bullet environments (`scripts/record_traces.py`,
 //! committed under `tests/traces/gym-0.15.4/`) through the native ones.
 //!
@@ -14,6 +13,7 @@
 //! A debug build needs rubullet compiled without debug assertions (see
 //! `Simulation::touches`): `[profile.dev.package.rubullet] debug-assertions = false` in the
 //! workspace's `Cargo.toml`, or `--config 'profile.dev.package.rubullet.debug-assertions=false'`.
+#![cfg(feature = "bullet")]
 
 use dsp_envs::{self as env, Env, Step};
 use rubullet::{JointType, LoadModelFlags, Mode, PhysicsClient};
