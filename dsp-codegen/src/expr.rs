@@ -5,14 +5,26 @@
 
 use dsp_runtime::{Op, ProgramError, Token, check_program};
 
-/// One prefix term.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// One prefix term. Two terms are equal when they compute the same: constants compare by their
+/// bits, so `0` and `-0` differ (they do, in `1/x` or a clip to `[-0, 0]`).
+#[derive(Clone, Copy, Debug)]
 pub enum Term {
     Op(Op),
     /// 0-based: `Input(0)` is `s1`.
     Input(u8),
     /// A finite constant.
     Const(f64),
+}
+
+impl PartialEq for Term {
+    fn eq(&self, other: &Term) -> bool {
+        match (*self, *other) {
+            (Term::Op(a), Term::Op(b)) => a == b,
+            (Term::Input(a), Term::Input(b)) => a == b,
+            (Term::Const(a), Term::Const(b)) => a.to_bits() == b.to_bits(),
+            _ => false,
+        }
+    }
 }
 
 /// One program: terms in prefix order. Built only through validation ([`Expr::new`]).

@@ -16,7 +16,9 @@
 
 use dsp_runtime::{Notation, Op};
 
-use crate::expr::{Expr, Term, number_text};
+use dsp_runtime::{MAX_PROGRAM_TOKENS, ProgramErrorKind};
+
+use crate::expr::{Expr, ExprError, Term, number_text};
 
 /// A syntax error at a character position (0-based, counted in chars).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -33,10 +35,11 @@ impl std::fmt::Display for InfixError {
 
 impl std::error::Error for InfixError {}
 
-/// A parsed tree, before flattening into prefix terms.
+/// A parsed tree, before flattening into prefix terms; each node with the character position
+/// of its token (an operator's symbol, a function's name, a number, an input).
 enum Node {
-    Leaf(Term),
-    Apply(Op, Vec<Node>),
+    Leaf(Term, usize),
+    Apply(Op, Vec<Node>, usize),
 }
 
 /// Parses infix text into an expression over `n_inputs` inputs.
@@ -53,20 +56,65 @@ pub fn parse(text: &str, n_inputs: usize) -> Result<Expr, InfixError> {
         return Err(parser.error(&format!("unexpected {:?}", chars[parser.at])));
     }
     let mut terms = Vec::new();
-    flatten(node, &mut terms);
-    Expr::new(terms, n_inputs).map_err(|e| InfixError { position: 0, message: e.to_string() })
+    let mut positions = Vec::new();
+    flatten(node, &mut terms, &mut positions);
+    Expr::new(terms, n_inputs).map_err(|e| {
+        // The runtime's checks run on the prefix terms; name the character of the term where
+        // the limit is passed.
+        let term = match e {
+            ExprError::Program(p) => match p.kind {
+                ProgramErrorKind::TooDeep { .. } => deepest_leaf(&positions.iter().map(|&(t, _)| t).collect::<Vec<_>>()),
+                _ => p.position,
+            },
+            ExprError::NonFiniteConst { position } => position,
+            ExprError::TooManyInputs => 0,
+        };
+        let position = positions.get(term).map_or(0, |&(_, at)| at);
+        let message = match e {
+            ExprError::Program(p) if p.kind == ProgramErrorKind::TooLong => {
+                format!("the expression passes {MAX_PROGRAM_TOKENS} tokens here (its prefix token {term}); a program has at most {MAX_PROGRAM_TOKENS}")
+            }
+            ExprError::Program(p) if matches!(p.kind, ProgramErrorKind::TooDeep { .. }) => {
+                format!("{p}; the deepest operand is here")
+            }
+            other => other.to_string(),
+        };
+        InfixError { position, message }
+    })
 }
 
-fn flatten(node: Node, out: &mut Vec<Term>) {
+fn flatten(node: Node, out: &mut Vec<Term>, positions: &mut Vec<(Term, usize)>) {
     match node {
-        Node::Leaf(term) => out.push(term),
-        Node::Apply(op, args) => {
+        Node::Leaf(term, at) => {
+            out.push(term);
+            positions.push((term, at));
+        }
+        Node::Apply(op, args, at) => {
             out.push(Term::Op(op));
+            positions.push((Term::Op(op), at));
             for arg in args {
-                flatten(arg, out);
+                flatten(arg, out, positions);
             }
         }
     }
+}
+
+/// The index of the operand at which the evaluation stack is deepest: the runtime evaluates
+/// prefix terms from the last, pushing each operand and replacing an op's operands by its value.
+fn deepest_leaf(terms: &[Term]) -> usize {
+    let (mut depth, mut deepest, mut at) = (0usize, 0usize, 0usize);
+    for (k, term) in terms.iter().enumerate().rev() {
+        match term {
+            Term::Op(op) => depth = depth + 1 - usize::from(op.arity()),
+            _ => {
+                depth += 1;
+                if depth > deepest {
+                    (deepest, at) = (depth, k);
+                }
+            }
+        }
+    }
+    at
 }
 
 struct Parser<'c> {
@@ -106,9 +154,10 @@ impl Parser<'_> {
             else {
                 return Ok(left);
             };
+            let symbol_at = self.at;
             self.at += 1;
             let right = next(self)?;
-            left = Node::Apply(op, vec![left, right]);
+            left = Node::Apply(op, vec![left, right], symbol_at);
         }
     }
 
@@ -123,16 +172,17 @@ impl Parser<'_> {
     fn unary(&mut self) -> Result<Node, InfixError> {
         self.skip_space();
         if self.peek() == Some('-') {
+            let minus_at = self.at;
             self.at += 1;
             self.skip_space();
             if self.peek().is_some_and(|c| c.is_ascii_digit() || c == '.') {
-                let Node::Leaf(Term::Const(value)) = self.number()? else {
+                let Node::Leaf(Term::Const(value), _) = self.number()? else {
                     return Err(self.error("expected a number"));
                 };
-                return Ok(Node::Leaf(Term::Const(-value)));
+                return Ok(Node::Leaf(Term::Const(-value), minus_at));
             }
             let operand = self.unary()?;
-            return Ok(Node::Apply(Op::Neg, vec![operand]));
+            return Ok(Node::Apply(Op::Neg, vec![operand], minus_at));
         }
         self.atom()
     }
@@ -192,7 +242,7 @@ impl Parser<'_> {
         }
         let text: String = self.chars[start..self.at].iter().collect();
         match text.parse::<f64>() {
-            Ok(value) if value.is_finite() => Ok(Node::Leaf(Term::Const(value))),
+            Ok(value) if value.is_finite() => Ok(Node::Leaf(Term::Const(value), start)),
             Ok(_) => Err(InfixError { position: start, message: format!("{text} is not a finite number") }),
             Err(_) => Err(InfixError { position: start, message: format!("{text:?} is not a number") }),
         }
@@ -215,7 +265,7 @@ impl Parser<'_> {
                     message: format!("{name}: the observation has {} values", self.n_inputs),
                 });
             }
-            return Ok(Node::Leaf(Term::Input((k - 1) as u8)));
+            return Ok(Node::Leaf(Term::Input((k - 1) as u8), start));
         }
         // Every op can be called by name (`add(s1, s2)`, `neg(s1)`), not only the functions.
         let op = Op::from_name(&name)
@@ -231,7 +281,7 @@ impl Parser<'_> {
             args.push(self.sum()?);
         }
         self.expect(')')?;
-        Ok(Node::Apply(op, args))
+        Ok(Node::Apply(op, args, start))
     }
 }
 

@@ -7,7 +7,7 @@ pub mod infix;
 pub mod policy;
 pub mod report;
 
-pub use crate::emit::c::{CFiles, COptions, emit_c};
+pub use crate::emit::c::{CFiles, COptions, Math, emit_c};
 pub use crate::emit::rust::{RustOptions, emit_rust};
 pub use crate::emit::{EmitError, FloatType, Name, NameError, check_representable};
 pub use crate::expr::{ConstPool, Expr, ExprError, Term};

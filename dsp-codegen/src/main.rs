@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 
-use dsp_codegen::{COptions, FloatType, Name, PolicyFile, RustOptions, emit_c, emit_rust, report};
+use dsp_codegen::{COptions, FloatType, Math, Name, PolicyFile, RustOptions, emit_c, emit_rust, report};
 
 #[derive(Parser, Debug)]
 #[command(name = "dsp-codegen", version, about = "Compile a dsp policy.json into C, Rust or bytecode")]
@@ -26,6 +26,10 @@ struct Cli {
     /// C only: one header holding everything.
     #[arg(long)]
     single_header: bool,
+    /// C only: `exact` calls dsp-math's functions (link libdsp_math.a), bit for bit the
+    /// runtime's; `platform` calls <math.h> (link -lm), whose results differ.
+    #[arg(long, value_enum, default_value_t = MathArg::Exact)]
+    math: MathArg,
     /// Output path (C: the header's path or the base name of the .h/.c pair; `-`: stdout).
     #[arg(short = 'o', long = "output")]
     output: Option<PathBuf>,
@@ -38,6 +42,12 @@ enum Emit {
     C,
     Rust,
     Bytecode,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum MathArg {
+    Exact,
+    Platform,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -81,6 +91,13 @@ fn run(cli: &Cli) -> Result<(), String> {
     if cli.single_header && !matches!(cli.emit, Some(Emit::C)) {
         return Err("--single-header applies to --emit c only".into());
     }
+    if cli.math != MathArg::Exact && !matches!(cli.emit, Some(Emit::C)) {
+        return Err("--math applies to --emit c only".into());
+    }
+    let math = match cli.math {
+        MathArg::Exact => Math::Exact,
+        MathArg::Platform => Math::Platform,
+    };
     if cli.report {
         let r = report(&policy, float).map_err(|e| format!("{shown}: {e}"))?;
         println!("{r}");
@@ -88,12 +105,18 @@ fn run(cli: &Cli) -> Result<(), String> {
     }
     match cli.emit {
         Some(Emit::C) => {
-            let files = emit_c(&policy, &COptions { name, float, single_header: cli.single_header })
-                .map_err(|e| format!("{shown}: {e}"))?;
-            if files.source.is_none() && cli.output.as_deref() == Some(Path::new("-")) {
+            let to_stdout = cli.single_header && cli.output.as_deref() == Some(Path::new("-"));
+            let default_header = format!("{}.h", name.as_str());
+            let default_source = format!("{}.c", name.as_str());
+            let paths =
+                if to_stdout { None } else { Some(c_paths(cli.output.as_deref(), &default_header, &default_source)?) };
+            // The .c includes its header by the name it is written under (`-o dir/ctrl.h`: "ctrl.h").
+            let header_name = paths.as_ref().and_then(|(h, _)| h.file_name()).map(|f| f.to_string_lossy().into_owned());
+            let options = COptions { name, float, single_header: cli.single_header, math, header_name };
+            let files = emit_c(&policy, &options).map_err(|e| format!("{shown}: {e}"))?;
+            let Some((header_path, source_path)) = paths else {
                 return write_output(Path::new("-"), files.header.as_bytes());
-            }
-            let (header_path, source_path) = c_paths(cli.output.as_deref(), &files.header_name, &files.source_name)?;
+            };
             write_output(&header_path, files.header.as_bytes())?;
             if let Some(source) = &files.source {
                 write_output(&source_path, source.as_bytes())?;

@@ -150,6 +150,7 @@ impl PolicyFile {
 
     /// Reads and validates a policy.json document.
     pub fn from_json(text: &str) -> Result<PolicyFile, PolicyError> {
+        check_objects(text)?;
         let mut de = serde_json::Deserializer::from_str(text);
         let doc: Document = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
@@ -187,7 +188,25 @@ impl PolicyFile {
             }
         };
         let action_bounds: Vec<(f64, f64)> = match (&doc.action_bounds, known) {
-            (Some(b), _) => b.iter().map(|&[lo, hi]| (lo, hi)).collect(),
+            (Some(b), Some(k)) => {
+                // A named environment fixes the interface: the bounds given must be its own.
+                if b.len() != k.action_bounds.len() {
+                    return Err(at(
+                        "action_bounds",
+                        format!("{} bounds, but {} has {} action(s)", b.len(), k.id, k.action_bounds.len()),
+                    ));
+                }
+                for (i, (&[lo, hi], &(klo, khi))) in b.iter().zip(k.action_bounds).enumerate() {
+                    if lo.to_bits() != klo.to_bits() || hi.to_bits() != khi.to_bits() {
+                        return Err(at(
+                            format!("action_bounds[{i}]"),
+                            format!("[{lo}, {hi}], but {}'s action {} is bounded by [{klo}, {khi}]", k.id, i + 1),
+                        ));
+                    }
+                }
+                b.iter().map(|&[lo, hi]| (lo, hi)).collect()
+            }
+            (Some(b), None) => b.iter().map(|&[lo, hi]| (lo, hi)).collect(),
             (None, Some(k)) => k.action_bounds.to_vec(),
             (None, None) => {
                 return Err(at("action_bounds", "missing: give `env` (a built-in environment) or `action_bounds`"));
@@ -286,6 +305,50 @@ impl RuntimeParts {
     }
 }
 
+/// serde reads a struct from a JSON array of its fields in order, so `[null, "Pendulum-v0", ...]`
+/// would be a policy. A policy, its actions and its provenance are JSON objects; anything else
+/// is refused here, before the typed parse (which reports syntax errors with their position).
+fn check_objects(text: &str) -> Result<(), PolicyError> {
+    let Ok(value) = serde_json::from_str::<Value>(text) else {
+        return Ok(());
+    };
+    let kind = |v: &Value| match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    };
+    let Value::Object(map) = &value else {
+        return Err(at(".", format!("a policy is a JSON object ({{\"actions\": ...}}), not {}", kind(&value))));
+    };
+    if let Some(Value::Array(actions)) = map.get("actions") {
+        for (i, action) in actions.iter().enumerate() {
+            if !action.is_object() {
+                return Err(at(
+                    format!("actions[{i}]"),
+                    format!(
+                        "an action is a JSON object ({{\"prefix\": ...}} or {{\"infix\": ...}}), not {}",
+                        kind(action)
+                    ),
+                ));
+            }
+        }
+    }
+    if let Some(provenance) = map.get("provenance") {
+        if !provenance.is_object() {
+            return Err(at("provenance", format!("a JSON object, not {}", kind(provenance))));
+        }
+        for key in ["heldout", "heldout_before_constant_optimization"] {
+            if let Some(v) = provenance.get(key).filter(|v| !v.is_object() && !v.is_null()) {
+                return Err(at(format!("provenance.{key}"), format!("a JSON object, not {}", kind(v))));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn check_shape(observation_size: usize, action_bounds: &[(f64, f64)], actions: usize) -> Result<(), PolicyError> {
     if observation_size == 0 || observation_size > 255 {
         return Err(at("observation_size", format!("{observation_size}: must be 1 to 255")));
@@ -317,10 +380,27 @@ fn parse_action(action: &ActionDocument, i: usize, n_inputs: usize) -> Result<Ex
         None => None,
     };
     match (from_prefix, from_infix) {
-        (Some(p), Some(f)) if p != f => Err(at(
-            format!("actions[{i}]"),
-            format!("prefix and infix differ: prefix reads {:?}, infix reads {:?}", infix::print(&p), infix::print(&f)),
-        )),
+        (Some(p), Some(f)) if p != f => {
+            // Name the first token that differs: a constant's sign of zero does not show in
+            // the printed formulas.
+            let k = p
+                .terms()
+                .iter()
+                .zip(f.terms())
+                .position(|(a, b)| a != b)
+                .unwrap_or(p.terms().len().min(f.terms().len()));
+            let token = |e: &Expr| e.prefix_strings().get(k).cloned().unwrap_or_else(|| "the end".to_string());
+            Err(at(
+                format!("actions[{i}]"),
+                format!(
+                    "prefix and infix differ at prefix token {k} ({:?} against {:?} in the infix): prefix reads {:?}, infix reads {:?}",
+                    token(&p),
+                    token(&f),
+                    infix::print(&p),
+                    infix::print(&f)
+                ),
+            ))
+        }
         (Some(p), _) => Ok(p),
         (None, Some(f)) => Ok(f),
         (None, None) => Err(at(format!("actions[{i}]"), "needs `prefix` or `infix`")),

@@ -67,7 +67,7 @@ pub fn report(policy: &PolicyFile, float: FloatType) -> Result<Report, ReportErr
         })
         .collect();
     let generated_ram_bytes =
-        policy.actions.iter().map(|e| straight_line(e).max_live).max().unwrap_or(0) * float.bytes();
+        policy.actions.iter().map(|e| straight_line(e, float).max_live).max().unwrap_or(0) * float.bytes();
     Ok(Report {
         env: policy.env.clone(),
         float,

@@ -69,6 +69,51 @@ fn emits_each_kind() {
     assert!(!both.status.success() && stderr(&both).contains("give a path, or --single-header"), "{}", stderr(&both));
 }
 
+/// `-o dir/ctrl.h` without `--name`: the .c includes the header it is written next to, and the
+/// pair compiles.
+#[test]
+fn the_source_includes_its_header_by_the_name_it_is_written_under() {
+    let dir = policy_dir();
+    let d = dir.path();
+    std::fs::create_dir(d.join("dir")).unwrap();
+    assert!(codegen(&["--emit", "c", "-o", "dir/ctrl.h", "p.json"], d).status.success());
+    assert_eq!(files_in(&d.join("dir")), ["ctrl.c", "ctrl.h"]);
+    let source = std::fs::read_to_string(d.join("dir/ctrl.c")).unwrap();
+    assert!(source.contains("#include \"ctrl.h\""), "{source}");
+    assert!(!source.contains("policy.h"), "{source}");
+    let out = Command::new("cc")
+        .args(["-std=c99", "-Wall", "-Werror", "-c", "ctrl.c", "-o", "ctrl.o"])
+        .current_dir(d.join("dir"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn math_is_exact_by_default_and_platform_on_request() {
+    let dir = policy_dir();
+    let d = dir.path();
+    std::fs::write(
+        d.join("sin.json"),
+        r#"{"observation_size": 1, "action_bounds": [[-1, 1]], "actions": [{"infix": "sin(s1)"}]}"#,
+    )
+    .unwrap();
+    assert!(codegen(&["--emit", "c", "-o", "exact", "sin.json"], d).status.success());
+    assert!(codegen(&["--emit", "c", "--math", "platform", "-o", "platform", "sin.json"], d).status.success());
+    let exact = std::fs::read_to_string(d.join("exact.c")).unwrap();
+    let platform = std::fs::read_to_string(d.join("platform.c")).unwrap();
+    assert!(exact.contains("float dsp_sinf(float x);") && exact.contains("dsp_sinf(obs[0])"), "{exact}");
+    assert!(!exact.contains("math.h"));
+    assert!(platform.contains("#include <math.h>") && platform.contains("sinf(obs[0])"), "{platform}");
+    assert!(!platform.contains("dsp_sinf"));
+    let wrong = codegen(&["--emit", "rust", "--math", "platform", "sin.json"], d);
+    assert!(
+        !wrong.status.success() && stderr(&wrong).contains("--math applies to --emit c only"),
+        "{}",
+        stderr(&wrong)
+    );
+}
+
 #[test]
 fn report() {
     let dir = policy_dir();

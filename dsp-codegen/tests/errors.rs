@@ -58,6 +58,39 @@ fn sizes_and_bounds() {
         error(r#"{"observation_size": 0, "action_bounds": [[0, 1]], "actions": [{"infix": "1"}]}"#),
         "observation_size: 0: must be 1 to 255"
     );
+    // A named environment fixes the action interface too.
+    assert_eq!(
+        error(
+            r#"{"env": "Pendulum-v0", "action_bounds": [[-2, 2], [-2, 2]], "actions": [{"infix": "s1"}, {"infix": "s2"}]}"#
+        ),
+        "action_bounds: 2 bounds, but Pendulum-v0 has 1 action(s)"
+    );
+    assert_eq!(
+        error(r#"{"env": "Pendulum-v0", "action_bounds": [[-1, 1]], "actions": [{"infix": "s1"}]}"#),
+        "action_bounds[0]: [-1, 1], but Pendulum-v0's action 1 is bounded by [-2, 2]"
+    );
+    assert!(
+        PolicyFile::from_json(r#"{"env": "Pendulum-v0", "action_bounds": [[-2, 2]], "actions": [{"infix": "s1"}]}"#)
+            .is_ok()
+    );
+}
+
+#[test]
+fn a_policy_and_its_actions_are_objects() {
+    // serde would read a struct from an array of its fields in order.
+    assert_eq!(
+        error(r#"[null, "Pendulum-v0", null, null, null, null, [{"infix": "s1"}]]"#),
+        ".: a policy is a JSON object ({\"actions\": ...}), not an array"
+    );
+    assert_eq!(error("3"), ".: a policy is a JSON object ({\"actions\": ...}), not a number");
+    assert_eq!(
+        error(r#"{"env": "Pendulum-v0", "actions": [[["s1"], null]]}"#),
+        "actions[0]: an action is a JSON object ({\"prefix\": ...} or {\"infix\": ...}), not an array"
+    );
+    assert_eq!(
+        error(r#"{"env": "Pendulum-v0", "actions": [{"infix": "s1"}], "provenance": ["0.1.0"]}"#),
+        "provenance: a JSON object, not an array"
+    );
 }
 
 #[test]
@@ -109,13 +142,35 @@ fn infix_text() {
     assert_eq!(infix(""), "actions[0].infix: at character 0: empty expression");
     assert_eq!(infix("2 $ s1"), "actions[0].infix: at character 2: unexpected '$'");
     assert_eq!(infix("add(s1)"), "actions[0].infix: at character 6: expected ',', found ')'");
+    // Limits the runtime checks after the parse name the character where they are passed.
+    // 2100 terms and 2099 '+': prefix order puts the 2099 adds first, so prefix token 4096
+    // (one past the limit) is input number 4096 - 2099 = 1997 (0-based), at character 1997 * 5.
+    let long = vec!["s1"; 2100].join(" + ");
+    let e = infix(&long);
+    assert!(
+        e.starts_with(
+            "actions[0].infix: at character 9985: the expression passes 4096 tokens here (its prefix token 4096)"
+        ),
+        "{e}"
+    );
 }
 
 #[test]
 fn prefix_and_infix_must_agree() {
     assert_eq!(
         error(r#"{"env": "Pendulum-v0", "actions": [{"prefix": ["add", "s1", "s2"], "infix": "s2 + s1"}]}"#),
-        "actions[0]: prefix and infix differ: prefix reads \"s1 + s2\", infix reads \"s2 + s1\""
+        "actions[0]: prefix and infix differ at prefix token 1 (\"s1\" against \"s2\" in the infix): prefix reads \"s1 + s2\", infix reads \"s2 + s1\""
+    );
+    // The sign of a zero is part of the constant: 1/x and a clip to [-0, 0] tell them apart.
+    assert_eq!(
+        error(r#"{"env": "Pendulum-v0", "actions": [{"prefix": ["mul", "-0", "s1"], "infix": "0*s1"}]}"#),
+        "actions[0]: prefix and infix differ at prefix token 1 (\"-0\" against \"0\" in the infix): prefix reads \"-0*s1\", infix reads \"0*s1\""
+    );
+    assert!(
+        PolicyFile::from_json(
+            r#"{"env": "Pendulum-v0", "actions": [{"prefix": ["mul", "-0", "s1"], "infix": "-0*s1"}]}"#
+        )
+        .is_ok()
     );
 }
 
@@ -148,11 +203,30 @@ fn emitters_refuse_what_the_precision_cannot_hold() {
 
 #[test]
 fn names() {
-    assert!(Name::new("cartpole_v2").is_ok());
-    for bad in ["", "2fast", "has-dash", "__reserved", "spa ce"] {
+    for good in ["cartpole_v2", "policy", "p0", "e", "e_x", "pri", "priy", "i9", "tz", "t0"] {
+        assert!(Name::new(good).is_ok(), "{good}");
+    }
+    for bad in ["", "2fast", "has-dash", "spa ce"] {
         assert_eq!(
             Name::new(bad).unwrap_err().to_string(),
             format!("{bad:?} is not a valid name: use letters, digits and '_', not starting with a digit")
         );
     }
+    // Names whose identifiers C or C++ reserve: each error names the identifier and the rule.
+    let reserved = |name: &str| Name::new(name).unwrap_err().to_string();
+    assert_eq!(
+        reserved("_X"),
+        "\"_X\" is not a valid name: identifiers starting with '_' are reserved in C (C11 7.1.3): start with a letter"
+    );
+    assert!(reserved("__reserved").contains("starting with '_' are reserved"));
+    assert!(reserved("x_").contains("`x__act` would contain \"__\""), "{}", reserved("x_"));
+    assert!(reserved("a__b").contains("\"__\""));
+    assert!(reserved("island").contains("`island_act` starts with `is`, reserved for <ctype.h>"));
+    assert!(reserved("tomato").contains("`tomato_act` starts with `to`"));
+    assert!(reserved("memo").contains("`memo_act` starts with `mem`"));
+    assert!(reserved("eval").contains("`EVAL_OBS_SIZE` starts with `E`, reserved for <errno.h>"));
+    assert!(reserved("e2").contains("`E2_OBS_SIZE` starts with `E`"));
+    assert!(reserved("prix").contains("`PRIX_OBS_SIZE` starts with `PRI`"));
+    assert!(reserved("flt_x").contains("`FLT_X_OBS_SIZE` starts with `FLT_`"));
+    assert!(reserved("sigma").contains("`SIGMA_OBS_SIZE` starts with `SIG`"));
 }

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use dsp_codegen::{COptions, FloatType, PolicyFile, RustOptions, emit_c, emit_rust, report};
+use dsp_codegen::{COptions, FloatType, Math, PolicyFile, RustOptions, emit_c, emit_rust, report};
 use dsp_runtime::Op;
 
 fn golden_dir() -> PathBuf {
@@ -44,6 +44,8 @@ fn outputs(policy: &PolicyFile) -> Vec<(String, String)> {
         let c = emit_c(policy, &COptions { float, ..COptions::default() }).unwrap();
         files.push((format!("c_{f}.h"), c.header));
         files.push((format!("c_{f}.c"), c.source.unwrap()));
+        let platform = COptions { float, math: Math::Platform, ..COptions::default() };
+        files.push((format!("c_platform_{f}.c"), emit_c(policy, &platform).unwrap().source.unwrap()));
         let single = emit_c(policy, &COptions { float, single_header: true, ..COptions::default() }).unwrap();
         files.push((format!("c_single_{f}.h"), single.header));
         files.push((

@@ -29,7 +29,7 @@ fn time<T: Copy>(args: &[T], f: impl Fn(T) -> T, add: impl Fn(T, T) -> T, zero: 
     best
 }
 
-type Pair<T> = (&'static str, fn(T) -> T, fn(T) -> T, f64, f64);
+type Pair<T> = (&'static str, extern "C" fn(T) -> T, fn(T) -> T, f64, f64);
 
 fn main() {
     let f32_cases: [Pair<f32>; 7] = [
@@ -53,13 +53,13 @@ fn main() {
     println!("{:<8} {:>12} {:>14} {:>8}", "function", "dsp-math ns", "platform ns", "ratio");
     for (name, ours, platform, low, high) in f32_cases {
         let args: Vec<f32> = arguments(low, high).into_iter().map(|x| x as f32).collect();
-        let a = time(&args, ours, |s, y| s + y, 0.0);
+        let a = time(&args, |x| ours(x), |s, y| s + y, 0.0);
         let b = time(&args, platform, |s, y| s + y, 0.0);
         println!("{name:<8} {a:>12.2} {b:>14.2} {:>8.2}", a / b);
     }
     for (name, ours, platform, low, high) in f64_cases {
         let args = arguments(low, high);
-        let a = time(&args, ours, |s, y| s + y, 0.0);
+        let a = time(&args, |x| ours(x), |s, y| s + y, 0.0);
         let b = time(&args, platform, |s, y| s + y, 0.0);
         println!("{name:<8} {a:>12.2} {b:>14.2} {:>8.2}", a / b);
     }

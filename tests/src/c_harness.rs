@@ -1,17 +1,19 @@
-//! Compiles generated C with the strict flag set and runs it on given observations.
+//! Compiles generated C with the strict warning set under a given compiler and flags, links it
+//! against dsp-math when it calls it, and runs it on given observations.
 //!
 //! All policies go into one program (one compiler run for hundreds of policies); it prints every
 //! action's bits, which the caller compares with the runtime's.
 
 use std::fmt::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::OnceLock;
 
-use dsp_codegen::{COptions, FloatType, Name, PolicyFile, emit_c};
+use dsp_codegen::{COptions, FloatType, Math, Name, PolicyFile, emit_c};
 
-/// The warning flags of the codegen issue, plus `-ffp-contract=off`.
+/// The warning flags of the codegen issue. No `-ffp-contract=off`: the generated code must not
+/// need it.
 pub const STRICT_FLAGS: &[&str] = &[
-    "-std=c99",
     "-Wall",
     "-Wextra",
     "-pedantic",
@@ -21,15 +23,72 @@ pub const STRICT_FLAGS: &[&str] = &[
     "-Wconversion",
     "-Wstrict-prototypes",
     "-Wmissing-prototypes",
-    "-ffp-contract=off",
 ];
+
+/// A compiler and the flags it is run with (after [`STRICT_FLAGS`]).
+#[derive(Clone, Debug)]
+pub struct CConfig {
+    pub compiler: &'static str,
+    pub flags: Vec<String>,
+    /// Every policy as one header with a `static inline` function (inlined into the caller's
+    /// loop), instead of a .h/.c pair per policy.
+    pub single_header: bool,
+}
+
+impl CConfig {
+    pub fn new(compiler: &'static str, flags: &[&'static str]) -> CConfig {
+        CConfig { compiler, flags: flags.iter().map(|f| f.to_string()).collect(), single_header: false }
+    }
+
+    pub fn describe(&self) -> String {
+        format!(
+            "{} {}{}",
+            self.compiler,
+            self.flags.join(" "),
+            if self.single_header { " (single header)" } else { "" }
+        )
+    }
+}
 
 /// For each policy, for each observation, the bits of each action (`f32` bits widened to u64).
 pub type ActionBits = Vec<Vec<Vec<u64>>>;
 
-/// Generates C for every policy, compiles everything with `gcc STRICT_FLAGS -O2` against the
-/// platform's libm, runs it on `observations[i]` for policy `i` and returns the actions' bits.
-pub fn run(policies: &[PolicyFile], observations: &[Vec<Vec<f64>>], float: FloatType) -> Result<ActionBits, String> {
+/// `libdsp_math.a` for the host, built with cargo (release) on first use.
+pub fn dsp_math_library() -> Result<PathBuf, String> {
+    static LIBRARY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    LIBRARY
+        .get_or_init(|| {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let out = Command::new(cargo)
+                .args(["build", "--release", "--quiet", "-p", "dsp-math", "--message-format=json"])
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .output()
+                .map_err(|e| format!("cargo build -p dsp-math: {e}"))?;
+            if !out.status.success() {
+                return Err(format!("cargo build -p dsp-math failed:\n{}", String::from_utf8_lossy(&out.stderr)));
+            }
+            // The artifact message of dsp-math lists its files; take the static library.
+            String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .filter(|l| l.contains("\"compiler-artifact\"") && l.contains("dsp-math"))
+                .flat_map(|l| l.split('"').map(str::to_string).collect::<Vec<_>>())
+                .find(|s| s.ends_with("libdsp_math.a"))
+                .map(PathBuf::from)
+                .ok_or_else(|| "cargo build -p dsp-math listed no libdsp_math.a".to_string())
+        })
+        .clone()
+}
+
+/// Generates C for every policy, compiles everything with `config` (linking dsp-math for
+/// [`Math::Exact`], `-lm` for [`Math::Platform`]), runs it on `observations[i]` for policy `i`
+/// and returns the actions' bits.
+pub fn run(
+    policies: &[PolicyFile],
+    observations: &[Vec<Vec<f64>>],
+    float: FloatType,
+    math: Math,
+    config: &CConfig,
+) -> Result<ActionBits, String> {
     let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
     let (word, hex_digits, ty) = match float {
         FloatType::F32 => ("uint32_t", 8, "float"),
@@ -40,11 +99,13 @@ pub fn run(policies: &[PolicyFile], observations: &[Vec<Vec<f64>>], float: Float
     let mut calls = String::new();
     for (k, (policy, obs)) in policies.iter().zip(observations).enumerate() {
         let name = Name::new(&format!("p{k}")).map_err(|e| e.to_string())?;
-        let files =
-            emit_c(policy, &COptions { name, float, single_header: false }).map_err(|e| format!("policy {k}: {e}"))?;
+        let options = COptions { name, float, single_header: config.single_header, math, header_name: None };
+        let files = emit_c(policy, &options).map_err(|e| format!("policy {k}: {e}"))?;
         write_file(dir.path(), &files.header_name, &files.header)?;
-        write_file(dir.path(), &files.source_name, files.source.as_deref().unwrap_or_default())?;
-        sources.push(dir.path().join(&files.source_name));
+        if let Some(source) = &files.source {
+            write_file(dir.path(), &files.source_name, source)?;
+            sources.push(dir.path().join(&files.source_name));
+        }
         let (n_in, n_out) = (policy.observation_size, policy.action_bounds.len());
         writeln!(harness, "#include \"{}\"", files.header_name).ok();
         writeln!(harness, "static const {word} in_p{k}[{}][{n_in}] = {{", obs.len().max(1)).ok();
@@ -68,20 +129,22 @@ pub fn run(policies: &[PolicyFile], observations: &[Vec<Vec<f64>>], float: Float
     write_file(dir.path(), "harness.c", &harness)?;
     sources.push(dir.path().join("harness.c"));
 
-    let compiler = "gcc";
     let exe = dir.path().join("harness");
-    let output = Command::new(compiler)
+    let mut command = Command::new(config.compiler);
+    command
         .args(STRICT_FLAGS)
-        .arg("-O2")
+        .args(&config.flags)
         .arg(format!("-I{}", dir.path().display()))
         .args(&sources)
         .arg("-o")
-        .arg(&exe)
-        .arg("-lm")
-        .output()
-        .map_err(|e| format!("{compiler}: {e}"))?;
+        .arg(&exe);
+    match math {
+        Math::Exact => command.arg(dsp_math_library()?),
+        Math::Platform => command.arg("-lm"),
+    };
+    let output = command.output().map_err(|e| format!("{}: {e}", config.compiler))?;
     if !output.status.success() {
-        return Err(format!("{compiler} failed:\n{}", String::from_utf8_lossy(&output.stderr)));
+        return Err(format!("{} failed:\n{}", config.describe(), String::from_utf8_lossy(&output.stderr)));
     }
     let run = Command::new(&exe).output().map_err(|e| e.to_string())?;
     if !run.status.success() {
@@ -97,6 +160,22 @@ pub fn run(policies: &[PolicyFile], observations: &[Vec<Vec<f64>>], float: Float
         results[k].push(values);
     }
     Ok(results)
+}
+
+/// Compiles one C file with `config` and returns the compiler's stderr if it fails.
+pub fn compile_only(source: &str, config: &CConfig) -> Result<(), String> {
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    write_file(dir.path(), "unit.c", source)?;
+    let output = Command::new(config.compiler)
+        .args(STRICT_FLAGS)
+        .args(&config.flags)
+        .arg("-c")
+        .arg(dir.path().join("unit.c"))
+        .arg("-o")
+        .arg(dir.path().join("unit.o"))
+        .output()
+        .map_err(|e| format!("{}: {e}", config.compiler))?;
+    if output.status.success() { Ok(()) } else { Err(String::from_utf8_lossy(&output.stderr).into_owned()) }
 }
 
 fn bits(value: f64, float: FloatType) -> u64 {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use dsp_codegen::{COptions, PolicyFile, emit_c};
-use dsp_runtime::Policy;
+use dsp_runtime::{Op, Policy};
 
 #[path = "../../examples/firmware-rust/src/plant.rs"]
 mod plant;
@@ -112,25 +112,96 @@ fn rust_firmware_matches_the_host_runtime() {
     assert_eq!(device_state, state.map(f32::to_bits), "final state on the device vs the host");
 }
 
-#[test]
-#[ignore = "needs qemu-system-arm, arm-none-eabi-gcc with newlib and make; .ci/run runs it"]
-fn c_firmware_matches_the_host_runtime() {
-    let (policy, bytes) = policy();
-    assert!(!policy.actions[0].uses_transcendental(), "bit-exact C needs a policy without transcendental ops");
+/// The probe observations of examples/firmware-c/main.c (its `probes` table, 8 values a row;
+/// a policy reads the first `observation_size`). The first four columns are `plant::PROBES`.
+const C_PROBES: [[f32; 8]; 8] = [
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.01, -0.02, 0.03, -0.04, 0.05, -0.06, 1.0, 0.0],
+    [-0.5, 0.3, -0.1, 0.2, 0.4, -0.3, 0.0, 1.0],
+    [1.2, -0.7, 0.15, -0.9, -1.1, 0.8, 1.0, 1.0],
+    [0.0, 0.0, 1e-7, -1e-7, 1e-7, -1e-7, 0.0, 0.0],
+    [2.0, 1.0, -0.2, 0.19, 0.6, -0.45, 0.0, 0.0],
+    [-0.003, 0.004, -0.05, 0.05, -0.25, 0.125, 1.0, 0.0],
+    [0.25, -0.25, 0.0625, -0.0625, 1.5, -1.5, 0.0, 1.0],
+];
+
+/// dsp-math for the firmware's target, built with cargo.
+fn dsp_math_for_thumbv7em() -> PathBuf {
+    let out = run(Command::new(env!("CARGO")).args([
+        "build",
+        "--release",
+        "--quiet",
+        "-p",
+        "dsp-math",
+        "--target",
+        "thumbv7em-none-eabihf",
+        "--message-format=json",
+    ]));
+    out.lines()
+        .filter(|l| l.contains("\"compiler-artifact\"") && l.contains("dsp-math"))
+        .flat_map(|l| l.split('"').map(str::to_string).collect::<Vec<_>>())
+        .find(|s| s.ends_with("libdsp_math.a"))
+        .map(PathBuf::from)
+        .expect("cargo listed no libdsp_math.a")
+}
+
+/// Builds examples/firmware-c with `policy` as exact C (dsp-math linked), runs it under QEMU
+/// and checks every probe's actions against the host runtime, bit for bit.
+fn c_firmware(policy_file: &str) -> String {
+    // Both C tests build in examples/firmware-c/build: one at a time.
+    static BUILD: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one_at_a_time = BUILD.lock().unwrap_or_else(|e| e.into_inner());
+    let path = examples().join("policies").join(policy_file);
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let policy = PolicyFile::from_json(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let bytes = policy.to_bytecode::<f32>().unwrap();
     let dir = examples().join("firmware-c");
     let build = dir.join("build");
     std::fs::create_dir_all(&build).unwrap();
     let c = emit_c(&policy, &COptions::default()).unwrap();
     std::fs::write(build.join("policy.h"), c.header).unwrap();
     std::fs::write(build.join("policy.c"), c.source.unwrap()).unwrap();
-    // The policy is generated above, so make's own generation rule has nothing to do.
-    run(Command::new("make").arg("-C").arg(&dir).arg("CODEGEN=false").arg("build/firmware.elf"));
+    let math = dsp_math_for_thumbv7em();
+    // The policy is generated above, so make's own generation rule has nothing to do; the
+    // objects are rebuilt for each policy.
+    let _ = std::fs::remove_file(build.join("policy.o"));
+    let _ = std::fs::remove_file(build.join("main.o"));
+    run(Command::new("make")
+        .arg("-C")
+        .arg(&dir)
+        .arg("CODEGEN=false")
+        .arg(format!("DSP_MATH={}", math.display()))
+        .arg("build/firmware.elf"));
     let output = qemu(&build.join("firmware.elf"));
-    let want = host_probe_bits(&bytes);
+    let decoded = Policy::<f32>::decode(&bytes).unwrap();
+    let mut act = vec![0.0f32; decoded.n_outputs()];
+    let mut scratch = vec![0.0f32; decoded.stack_depth()];
     let probes = lines(&output, "probe ");
-    assert_eq!(probes.len(), want.len(), "{output}");
-    for (line, want) in probes.iter().zip(&want) {
-        assert_eq!(u32::from_str_radix(line[3], 16).unwrap(), *want, "C on the device vs the host runtime: {line:?}");
+    assert_eq!(probes.len(), C_PROBES.len(), "{output}");
+    for (line, probe) in probes.iter().zip(&C_PROBES) {
+        decoded.act(&probe[..policy.observation_size], &mut act, &mut scratch).unwrap();
+        let want: Vec<u32> = act.iter().map(|a| a.to_bits()).collect();
+        let got: Vec<u32> = line[3..].iter().map(|h| u32::from_str_radix(h, 16).unwrap()).collect();
+        assert_eq!(got, want, "{policy_file}: C on the device vs the host runtime: {line:?}");
     }
+    output
+}
+
+#[test]
+#[ignore = "needs qemu-system-arm, arm-none-eabi-gcc with newlib and make; .ci/run runs it"]
+fn c_firmware_matches_the_host_runtime() {
+    let output = c_firmware("CartPoleContinuous-v0.json");
     assert!(output.contains("episode steps "), "{output}");
+}
+
+/// The LunarLander policy calls sin, cos and exp: exact C links dsp-math's dsp_sinf, dsp_cosf
+/// and dsp_expf, and the device computes the host runtime's actions bit for bit.
+#[test]
+#[ignore = "needs qemu-system-arm, arm-none-eabi-gcc with newlib and make; .ci/run runs it"]
+fn c_firmware_with_sin_and_exp_matches_the_host_runtime() {
+    let path = examples().join("policies/LunarLanderContinuous-v2.json");
+    let policy = PolicyFile::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let ops: Vec<Op> = policy.actions.iter().flat_map(|e| e.ops()).collect();
+    assert!(ops.contains(&Op::Sin) && ops.contains(&Op::Exp), "{ops:?}");
+    c_firmware("LunarLanderContinuous-v2.json");
 }

@@ -5,6 +5,27 @@ use dsp_runtime::Op;
 use super::{EmitError, FloatType, Name, Operand, StraightLine, check_representable, straight_line};
 use crate::policy::PolicyFile;
 
+/// Where the C gets the ops that are library functions (`sin cos exp log abs sqrt tanh`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Math {
+    /// dsp-math's `dsp_sinf`, ...: the runtime's own functions in a static library, so the C
+    /// computes every action bit for bit as the runtime does (link `libdsp_math.a`).
+    #[default]
+    Exact,
+    /// The platform's `<math.h>` (`sinf`, ...; link `-lm`): no library to build, but results
+    /// differ from the runtime's with no useful bound (docs/semantics.md, "Backends").
+    Platform,
+}
+
+impl Math {
+    pub fn name(self) -> &'static str {
+        match self {
+            Math::Exact => "exact",
+            Math::Platform => "platform",
+        }
+    }
+}
+
 /// What to generate.
 #[derive(Clone, Debug, Default)]
 pub struct COptions {
@@ -13,12 +34,15 @@ pub struct COptions {
     pub float: FloatType,
     /// Everything in the header, the function `static inline`.
     pub single_header: bool,
+    pub math: Math,
+    /// The file name the `.c` includes its header by; `<name>.h` when `None`.
+    pub header_name: Option<String>,
 }
 
 /// Generated C. `source` is `None` with [`COptions::single_header`].
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CFiles {
-    /// Suggested file name of the header: `<name>.h`.
+    /// The header's file name: [`COptions::header_name`], or `<name>.h`.
     pub header_name: String,
     pub header: String,
     pub source_name: String,
@@ -29,89 +53,79 @@ struct Spell {
     ty: &'static str,
     suffix: &'static str,
     bits: &'static str,
+    key: &'static str,
     exponent_mask: &'static str,
+    sign_mask: &'static str,
 }
 
 fn spell(float: FloatType) -> Spell {
     match float {
-        FloatType::F32 => Spell { ty: "float", suffix: "f", bits: "uint32_t", exponent_mask: "UINT32_C(0x7f800000)" },
-        FloatType::F64 => {
-            Spell { ty: "double", suffix: "", bits: "uint64_t", exponent_mask: "UINT64_C(0x7ff0000000000000)" }
-        }
+        FloatType::F32 => Spell {
+            ty: "float",
+            suffix: "f",
+            bits: "uint32_t",
+            key: "int32_t",
+            exponent_mask: "UINT32_C(0x7f800000)",
+            sign_mask: "UINT32_C(0x80000000)",
+        },
+        FloatType::F64 => Spell {
+            ty: "double",
+            suffix: "",
+            bits: "uint64_t",
+            key: "int64_t",
+            exponent_mask: "UINT64_C(0x7ff0000000000000)",
+            sign_mask: "UINT64_C(0x8000000000000000)",
+        },
     }
 }
 
-fn function(op: Op, float: FloatType) -> &'static str {
+/// The C function computing `op`, or `None` for an op C writes with its own operators.
+fn function(op: Op, float: FloatType, math: Math) -> Option<&'static str> {
+    let export = dsp_math::export(op)?;
     let f32 = float == FloatType::F32;
-    match op {
-        Op::Sin => {
+    Some(match math {
+        Math::Exact => {
             if f32 {
-                "sinf"
+                export.f32_symbol
             } else {
-                "sin"
+                export.f64_symbol
             }
         }
-        Op::Cos => {
-            if f32 {
-                "cosf"
-            } else {
-                "cos"
-            }
+        // The platform's function of the same name without the prefix: `dsp_sinf` is `sinf`.
+        Math::Platform => {
+            let symbol = if f32 { export.f32_symbol } else { export.f64_symbol };
+            symbol.trim_start_matches("dsp_")
         }
-        Op::Exp => {
-            if f32 {
-                "expf"
-            } else {
-                "exp"
-            }
-        }
-        Op::Log => {
-            if f32 {
-                "logf"
-            } else {
-                "log"
-            }
-        }
-        Op::Sqrt => {
-            if f32 {
-                "sqrtf"
-            } else {
-                "sqrt"
-            }
-        }
-        Op::Tanh => {
-            if f32 {
-                "tanhf"
-            } else {
-                "tanh"
-            }
-        }
-        Op::Abs => {
-            if f32 {
-                "fabsf"
-            } else {
-                "fabs"
-            }
-        }
-        Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Neg | Op::Square => "",
+    })
+}
+
+fn bits_literal(value: f64, float: FloatType) -> String {
+    match float {
+        FloatType::F32 => format!("UINT32_C(0x{:08x})", (value as f32).to_bits()),
+        FloatType::F64 => format!("UINT64_C(0x{:016x})", value.to_bits()),
     }
 }
 
-fn literal(value: f64, float: FloatType) -> String {
+/// A constant: a decimal literal that reads back as exactly `value` in `float`, or, for a
+/// folded NaN or infinity, its bits.
+fn literal(value: f64, float: FloatType, name: &str) -> String {
+    if !value.is_finite() {
+        return format!("{name}_from_bits({})", bits_literal(value, float));
+    }
     let digits = float.literal_digits(value);
     let text = format!("{digits}{}", spell(float).suffix);
     if value.is_sign_negative() { format!("({text})") } else { text }
 }
 
-fn operand(o: Operand, float: FloatType) -> String {
+fn operand(o: Operand, float: FloatType, name: &str) -> String {
     match o {
         Operand::Input(i) => format!("obs[{i}]"),
-        Operand::Const(c) => literal(c, float),
+        Operand::Const(c) => literal(c, float, name),
         Operand::Temp(k) => format!("t{k}"),
     }
 }
 
-fn step_expression(op: Op, args: &[String], float: FloatType) -> String {
+fn step_expression(op: Op, args: &[String], float: FloatType, math: Math) -> String {
     match op {
         Op::Add => format!("{} + {}", args[0], args[1]),
         Op::Sub => format!("{} - {}", args[0], args[1]),
@@ -120,9 +134,43 @@ fn step_expression(op: Op, args: &[String], float: FloatType) -> String {
         Op::Neg => format!("-{}", args[0]),
         Op::Square => format!("{} * {}", args[0], args[0]),
         Op::Sin | Op::Cos | Op::Exp | Op::Log | Op::Sqrt | Op::Tanh | Op::Abs => {
-            format!("{}({})", function(op, float), args[0])
+            format!("{}({})", function(op, float, math).unwrap_or_default(), args[0])
         }
     }
+}
+
+/// The preprocessor checks: flags under which C would not compute IEEE operations one at a
+/// time, rounded to the generated type.
+fn checks(name: &str, upper: &str, float: FloatType) -> String {
+    // What gcc 12 and clang 14 predefine under -ffast-math and its parts (`cc -dM -E`).
+    // __NO_MATH_ERRNO__ and __NO_TRAPPING_MATH__ change nothing the policy computes. clang 14
+    // defines nothing for -fassociative-math, -freciprocal-math or -fno-signed-zeros alone;
+    // the pragmas in the function body turn those off for clang (docs/semantics.md).
+    // FLT_EVAL_METHOD 16, 32 and 64 (ISO/IEC TS 18661-3; gcc gives 16 with AVX512-FP16) widen
+    // only types narrower than _Float16, _Float32 and _Float64 respectively.
+    let eval = match float {
+        // float evaluated in double and rounded to float on assignment gives the correctly
+        // rounded float result of + - * / (double has more than 2*24+2 bits): 1 and 64 are exact.
+        FloatType::F32 => {
+            "FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 1 && FLT_EVAL_METHOD != 16 && FLT_EVAL_METHOD != 32 && \\\n    FLT_EVAL_METHOD != 64"
+        }
+        FloatType::F64 => {
+            "FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 16 && FLT_EVAL_METHOD != 32 && FLT_EVAL_METHOD != 64"
+        }
+    };
+    format!(
+        "#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) || \\\n    \
+         defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)\n\
+         #ifndef {upper}_ALLOW_FAST_MATH\n\
+         #error \"{name}: -ffast-math (or one of its parts) changes what the policy computes; compile without it, or define {upper}_ALLOW_FAST_MATH for actions that are finite and within bounds but not the scored ones\"\n\
+         #endif\n\
+         #endif\n\
+         #if !defined(FLT_EVAL_METHOD) || ({eval})\n\
+         #ifndef {upper}_ALLOW_FAST_MATH\n\
+         #error \"{name}: FLT_EVAL_METHOD: this compiler evaluates with excess precision (x87?); use SSE2 (-msse2 -mfpmath=sse) or define {upper}_ALLOW_FAST_MATH\"\n\
+         #endif\n\
+         #endif\n\n"
+    )
 }
 
 /// Generates C for `policy`; fails only if a constant or bound overflows the chosen type.
@@ -131,13 +179,25 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
     let name = options.name.as_str();
     let upper = name.to_ascii_uppercase();
     let float = options.float;
+    let math = options.math;
     let s = spell(float);
     let n_in = policy.observation_size;
     let n_out = policy.action_bounds.len();
-    let lines: Vec<StraightLine> = policy.actions.iter().map(straight_line).collect();
+    let lines: Vec<StraightLine> = policy.actions.iter().map(|e| straight_line(e, float)).collect();
     let max_live = lines.iter().map(|l| l.max_live).max().unwrap_or(0);
     let ram = max_live * float.bytes();
     let formulas = policy.formulas();
+    let mut functions: Vec<&str> = Vec::new();
+    for line in &lines {
+        for step in &line.steps {
+            if let Some(f) = function(step.op, float, math) {
+                if !functions.contains(&f) {
+                    functions.push(f);
+                }
+            }
+        }
+    }
+    functions.sort_unstable();
 
     let mut about = String::new();
     about.push_str(&format!(
@@ -159,33 +219,69 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
     about.push_str(&format!(
         " *\n * Semantics (dsp docs/semantics.md): IEEE-754 {} arithmetic; an action that is\n \
          * NaN or infinite becomes 0, then it is clipped to its bounds.\n \
-         * RAM: at most {ram} bytes of temporaries per call ({max_live} x {}); no heap, no recursion.\n \
-         * Compile as C99 with -ffp-contract=off (GCC's default gnu mode fuses a*b+c) and link -lm.\n */\n",
+         * RAM: at most {ram} bytes of temporaries per call ({max_live} x {}); no heap, no recursion.\n",
         s.ty, s.ty
     ));
+    about.push_str(match (math, functions.is_empty()) {
+        (Math::Exact, false) => {
+            " * Math: exact. Link libdsp_math.a (cargo build --release -p dsp-math [--target ...]),\n \
+             * which computes these functions as dsp-runtime does; the actions are the runtime's, bit\n \
+             * for bit, under any C99 compiler and optimization level (-ffast-math is refused).\n */\n"
+        }
+        (Math::Exact, true) => {
+            " * Math: exact, and this policy calls no library function (nothing to link). The actions\n \
+             * are the runtime's, bit for bit, under any C99 compiler and optimization level\n \
+             * (-ffast-math is refused).\n */\n"
+        }
+        (Math::Platform, false) => {
+            " * Math: platform. Link -lm. The platform's sinf, expf, ... are not the runtime's: actions\n \
+             * can differ from the scored ones, by an amount with no useful bound (docs/semantics.md).\n */\n"
+        }
+        (Math::Platform, true) => {
+            " * Math: platform, and this policy calls no library function: the actions are the\n \
+             * runtime's, bit for bit (-ffast-math is refused).\n */\n"
+        }
+    });
 
     let guard = format!("{upper}_H");
     let mut header = about.clone();
     header.push_str(&format!("#ifndef {guard}\n#define {guard}\n\n"));
-    header.push_str(&format!(
-        "#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__ && !defined({upper}_ALLOW_FINITE_MATH)\n\
-         #error \"{name}: finite-math-only (-ffast-math) breaks the NaN/inf rule of dsp policies; define {upper}_ALLOW_FINITE_MATH to rely on the bit-test guard alone\"\n\
-         #endif\n\n"
-    ));
     header.push_str(&format!(
         "#define {upper}_OBS_SIZE {n_in}\n#define {upper}_ACT_SIZE {n_out}\n#define {upper}_RAM_BYTES {ram}\n\n"
     ));
 
     let signature = format!("void {name}_act(const {ty} obs[{n_in}], {ty} act[{n_out}])", ty = s.ty);
     let mut body = String::new();
+    if !functions.is_empty() && math == Math::Exact {
+        body.push_str("/* dsp-math (libdsp_math.a): the runtime's own functions. */\n");
+        for f in &functions {
+            body.push_str(&format!("{ty} {f}({ty} x);\n", ty = s.ty));
+        }
+        body.push('\n');
+    }
     body.push_str(&format!(
-        "/* NaN or infinite becomes +0: an exponent bit test, which -ffast-math cannot remove. */\n\
-         static inline {ty} {name}_finite_or_zero({ty} x) {{\n    {bits} b;\n    memcpy(&b, &x, sizeof b);\n    return (b & {mask}) == {mask} ? 0.0{suffix} : x;\n}}\n\n\
-         static inline {ty} {name}_clip({ty} x, {ty} low, {ty} high) {{\n    return x < low ? low : (x > high ? high : x);\n}}\n\n",
-        ty = s.ty, bits = s.bits, mask = s.exponent_mask, suffix = s.suffix
+        "static inline {ty} {name}_from_bits({bits} b) {{\n    {ty} x;\n    memcpy(&x, &b, sizeof x);\n    return x;\n}}\n\n\
+         /* Bits as a signed integer ordered as the values are (+0 and -0 equal). */\n\
+         static inline {key} {name}_key({bits} b) {{\n    return (b & {sign}) != 0 ? -({key})(b & ~{sign}) : ({key})b;\n}}\n\n\
+         /* The runtime's finish_action on the bits, in integer operations only, so that no\n \
+         * floating-point optimization can remove it: NaN or infinite becomes +0, then the value\n \
+         * is clipped to [low, high] (given as bits). */\n\
+         static inline {ty} {name}_finish({ty} x, {bits} low, {bits} high) {{\n    {bits} b;\n    memcpy(&b, &x, sizeof b);\n    \
+         if ((b & {mask}) == {mask}) {{\n        b = 0;\n    }}\n    \
+         if ({name}_key(b) < {name}_key(low)) {{\n        b = low;\n    }} else if ({name}_key(b) > {name}_key(high)) {{\n        b = high;\n    }}\n    \
+         return {name}_from_bits(b);\n}}\n\n",
+        ty = s.ty, bits = s.bits, key = s.key, sign = s.sign_mask, mask = s.exponent_mask
     ));
+    // GCC contracts a*b+c into an FMA across statements in its GNU modes (-ffp-contract=fast,
+    // the default there) and ignores the STDC pragma; its optimize attribute turns that off for
+    // this function. clang honours the pragmas, which also turn off reassociation and the other
+    // value-changing optimizations that clang 14 enables without predefining a macro.
+    body.push_str(
+        "#if defined(__GNUC__) && !defined(__clang__)\n__attribute__((optimize(\"fp-contract=off\")))\n#endif\n",
+    );
     let storage = if options.single_header { "static inline " } else { "" };
     body.push_str(&format!("{storage}{signature} {{\n"));
+    body.push_str("#if defined(__clang__)\n#pragma STDC FP_CONTRACT OFF\n#pragma float_control(precise, on)\n#endif\n");
     let reads_obs = policy.actions.iter().any(|e| e.terms().iter().any(|t| matches!(t, crate::expr::Term::Input(_))));
     if !reads_obs {
         body.push_str("    (void)obs; /* the policy reads no observation */\n");
@@ -193,25 +289,36 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
     for (i, (line, (lo, hi))) in lines.iter().zip(&policy.action_bounds).enumerate() {
         body.push_str(&format!("    {{ /* a{} = {} */\n", i + 1, formulas[i]));
         for (k, step) in line.steps.iter().enumerate() {
-            let args: Vec<String> = step.args.iter().map(|&a| operand(a, float)).collect();
-            body.push_str(&format!("        const {} t{k} = {};\n", s.ty, step_expression(step.op, &args, float)));
+            let args: Vec<String> = step.args.iter().map(|&a| operand(a, float, name)).collect();
+            body.push_str(&format!(
+                "        const {} t{k} = {};\n",
+                s.ty,
+                step_expression(step.op, &args, float, math)
+            ));
         }
         body.push_str(&format!(
-            "        act[{i}] = {name}_clip({name}_finite_or_zero({}), {}, {});\n    }}\n",
-            operand(line.result, float),
-            literal(*lo, float),
-            literal(*hi, float)
+            "        act[{i}] = {name}_finish({}, {}, {}); /* [{}, {}] */\n    }}\n",
+            operand(line.result, float, name),
+            bits_literal(float.round(*lo), float),
+            bits_literal(float.round(*hi), float),
+            float.literal_digits(*lo),
+            float.literal_digits(*hi)
         ));
     }
     body.push_str("}\n");
 
-    let includes = "#include <math.h>\n#include <stdint.h>\n#include <string.h>\n\n";
+    let math_h = if math == Math::Platform && !functions.is_empty() { "#include <math.h>\n" } else { "" };
+    let includes = format!("#include <float.h>\n{math_h}#include <stdint.h>\n#include <string.h>\n\n");
     let cplusplus_open = "#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n";
     let cplusplus_close = "#ifdef __cplusplus\n}\n#endif\n\n";
-    let header_name = format!("{name}.h");
-    let source_name = format!("{name}.c");
+    let header_name = options.header_name.clone().unwrap_or_else(|| format!("{name}.h"));
+    let source_name = match header_name.strip_suffix(".h") {
+        Some(stem) => format!("{stem}.c"),
+        None => format!("{name}.c"),
+    };
     if options.single_header {
-        header.push_str(includes);
+        header.push_str(&includes);
+        header.push_str(&checks(name, &upper, float));
         header.push_str(cplusplus_open);
         header.push_str(&body);
         header.push('\n');
@@ -225,7 +332,8 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         header.push_str(&format!("#endif /* {guard} */\n"));
         let mut source = about;
         source.push_str(&format!("#include \"{header_name}\"\n\n"));
-        source.push_str(includes);
+        source.push_str(&includes);
+        source.push_str(&checks(name, &upper, float));
         source.push_str(&body);
         Ok(CFiles { header_name, header, source_name, source: Some(source) })
     }

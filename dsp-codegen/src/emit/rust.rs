@@ -25,6 +25,17 @@ impl Default for RustOptions {
 }
 
 fn float_literal(value: f64, float: FloatType) -> TokenStream {
+    if !value.is_finite() {
+        // A folded NaN or infinity (constants themselves are finite): its exact bits.
+        let ty = Ident::new(float.name(), Span::call_site());
+        let bits: TokenStream = match float {
+            FloatType::F32 => format!("0x{:08x}_u32", (value as f32).to_bits()),
+            FloatType::F64 => format!("0x{:016x}_u64", value.to_bits()),
+        }
+        .parse()
+        .unwrap_or_default();
+        return quote!(#ty::from_bits(#bits));
+    }
     // Shortest round-trip digits with a suffix; never proc-macro2's float constructors, which
     // print large values digit by digit and panic on non-finite ones (constants are finite).
     let text = format!("{}_{}", float.literal_digits(value.abs()), float.name());
@@ -98,7 +109,8 @@ pub fn emit_rust(policy: &PolicyFile, options: &RustOptions) -> Result<String, E
     }
     doc.push(" Computes with dsp-runtime's op table, so it is bit-identical to the bytecode interpreter.".to_string());
 
-    let blocks = policy.actions.iter().map(|e| action_block(&straight_line(e), float));
+    let lines: Vec<StraightLine> = policy.actions.iter().map(|e| straight_line(e, float)).collect();
+    let blocks = lines.iter().map(|line| action_block(line, float));
     let finished = policy.action_bounds.iter().enumerate().map(|(i, &(lo, hi))| {
         let a = Ident::new(&format!("a{i}"), Span::call_site());
         let (lo, hi) = (float_literal(lo, float), float_literal(hi, float));
@@ -107,7 +119,8 @@ pub fn emit_rust(policy: &PolicyFile, options: &RustOptions) -> Result<String, E
     let names = (0..n_out).map(|i| Ident::new(&format!("a{i}"), Span::call_site()));
     let size_doc = format!(" Observation size of [`{act}`].");
     let act_doc = format!(" Action size of [`{act}`].");
-    let uses_ops = policy.actions.iter().any(|e| e.op_count() > 0);
+    // Constant subtrees are folded, so an action with ops can still have no step.
+    let uses_ops = lines.iter().any(|line| !line.steps.is_empty());
     let reads_obs = policy.actions.iter().any(|e| e.terms().iter().any(|t| matches!(t, crate::expr::Term::Input(_))));
     let unused = if reads_obs { quote!() } else { quote!(let _ = obs;) };
     let imports =

@@ -9,52 +9,100 @@
  * Semantics (dsp docs/semantics.md): IEEE-754 float arithmetic; an action that is
  * NaN or infinite becomes 0, then it is clipped to its bounds.
  * RAM: at most 12 bytes of temporaries per call (3 x float); no heap, no recursion.
- * Compile as C99 with -ffp-contract=off (GCC's default gnu mode fuses a*b+c) and link -lm.
+ * Math: exact. Link libdsp_math.a (cargo build --release -p dsp-math [--target ...]),
+ * which computes these functions as dsp-runtime does; the actions are the runtime's, bit
+ * for bit, under any C99 compiler and optimization level (-ffast-math is refused).
  */
 #include "policy.h"
 
-#include <math.h>
+#include <float.h>
 #include <stdint.h>
 #include <string.h>
 
-/* NaN or infinite becomes +0: an exponent bit test, which -ffast-math cannot remove. */
-static inline float policy_finite_or_zero(float x) {
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) || \
+    defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: -ffast-math (or one of its parts) changes what the policy computes; compile without it, or define POLICY_ALLOW_FAST_MATH for actions that are finite and within bounds but not the scored ones"
+#endif
+#endif
+#if !defined(FLT_EVAL_METHOD) || (FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 1 && FLT_EVAL_METHOD != 16 && FLT_EVAL_METHOD != 32 && \
+    FLT_EVAL_METHOD != 64)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: FLT_EVAL_METHOD: this compiler evaluates with excess precision (x87?); use SSE2 (-msse2 -mfpmath=sse) or define POLICY_ALLOW_FAST_MATH"
+#endif
+#endif
+
+/* dsp-math (libdsp_math.a): the runtime's own functions. */
+float dsp_cosf(float x);
+float dsp_expf(float x);
+float dsp_fabsf(float x);
+float dsp_logf(float x);
+float dsp_sinf(float x);
+float dsp_sqrtf(float x);
+float dsp_tanhf(float x);
+
+static inline float policy_from_bits(uint32_t b) {
+    float x;
+    memcpy(&x, &b, sizeof x);
+    return x;
+}
+
+/* Bits as a signed integer ordered as the values are (+0 and -0 equal). */
+static inline int32_t policy_key(uint32_t b) {
+    return (b & UINT32_C(0x80000000)) != 0 ? -(int32_t)(b & ~UINT32_C(0x80000000)) : (int32_t)b;
+}
+
+/* The runtime's finish_action on the bits, in integer operations only, so that no
+ * floating-point optimization can remove it: NaN or infinite becomes +0, then the value
+ * is clipped to [low, high] (given as bits). */
+static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     uint32_t b;
     memcpy(&b, &x, sizeof b);
-    return (b & UINT32_C(0x7f800000)) == UINT32_C(0x7f800000) ? 0.0f : x;
+    if ((b & UINT32_C(0x7f800000)) == UINT32_C(0x7f800000)) {
+        b = 0;
+    }
+    if (policy_key(b) < policy_key(low)) {
+        b = low;
+    } else if (policy_key(b) > policy_key(high)) {
+        b = high;
+    }
+    return policy_from_bits(b);
 }
 
-static inline float policy_clip(float x, float low, float high) {
-    return x < low ? low : (x > high ? high : x);
-}
-
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("fp-contract=off")))
+#endif
 void policy_act(const float obs[3], float act[2]) {
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#pragma float_control(precise, on)
+#endif
     { /* a1 = sin(s1)*cos(s2) - exp(-s3)/log(abs(s1) + 0.5) + square(s2) + sqrt(abs(s3)) + tanh(s1 - s2) */
-        const float t0 = sinf(obs[0]);
-        const float t1 = cosf(obs[1]);
+        const float t0 = dsp_sinf(obs[0]);
+        const float t1 = dsp_cosf(obs[1]);
         const float t2 = t0 * t1;
         const float t3 = -obs[2];
-        const float t4 = expf(t3);
-        const float t5 = fabsf(obs[0]);
+        const float t4 = dsp_expf(t3);
+        const float t5 = dsp_fabsf(obs[0]);
         const float t6 = t5 + 0.5f;
-        const float t7 = logf(t6);
+        const float t7 = dsp_logf(t6);
         const float t8 = t4 / t7;
         const float t9 = t2 - t8;
         const float t10 = obs[1] * obs[1];
         const float t11 = t9 + t10;
-        const float t12 = fabsf(obs[2]);
-        const float t13 = sqrtf(t12);
+        const float t12 = dsp_fabsf(obs[2]);
+        const float t13 = dsp_sqrtf(t12);
         const float t14 = t11 + t13;
         const float t15 = obs[0] - obs[1];
-        const float t16 = tanhf(t15);
+        const float t16 = dsp_tanhf(t15);
         const float t17 = t14 + t16;
-        act[0] = policy_clip(policy_finite_or_zero(t17), (-3.5f), 2.25f);
+        act[0] = policy_finish(t17, UINT32_C(0xc0600000), UINT32_C(0x40100000)); /* [-3.5, 2.25] */
     }
     { /* a2 = -s1/(1e-7 - s2*-0.1) */
         const float t0 = -obs[0];
         const float t1 = obs[1] * (-0.1f);
         const float t2 = 1e-7f - t1;
         const float t3 = t0 / t2;
-        act[1] = policy_clip(policy_finite_or_zero(t3), (-1e30f), 1e30f);
+        act[1] = policy_finish(t3, UINT32_C(0xf149f2ca), UINT32_C(0x7149f2ca)); /* [-1e30, 1e30] */
     }
 }

@@ -9,66 +9,109 @@
  * Semantics (dsp docs/semantics.md): IEEE-754 double arithmetic; an action that is
  * NaN or infinite becomes 0, then it is clipped to its bounds.
  * RAM: at most 24 bytes of temporaries per call (3 x double); no heap, no recursion.
- * Compile as C99 with -ffp-contract=off (GCC's default gnu mode fuses a*b+c) and link -lm.
+ * Math: exact. Link libdsp_math.a (cargo build --release -p dsp-math [--target ...]),
+ * which computes these functions as dsp-runtime does; the actions are the runtime's, bit
+ * for bit, under any C99 compiler and optimization level (-ffast-math is refused).
  */
 #ifndef POLICY_H
 #define POLICY_H
-
-#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__ && !defined(POLICY_ALLOW_FINITE_MATH)
-#error "policy: finite-math-only (-ffast-math) breaks the NaN/inf rule of dsp policies; define POLICY_ALLOW_FINITE_MATH to rely on the bit-test guard alone"
-#endif
 
 #define POLICY_OBS_SIZE 3
 #define POLICY_ACT_SIZE 2
 #define POLICY_RAM_BYTES 24
 
-#include <math.h>
+#include <float.h>
 #include <stdint.h>
 #include <string.h>
+
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) || \
+    defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: -ffast-math (or one of its parts) changes what the policy computes; compile without it, or define POLICY_ALLOW_FAST_MATH for actions that are finite and within bounds but not the scored ones"
+#endif
+#endif
+#if !defined(FLT_EVAL_METHOD) || (FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 16 && FLT_EVAL_METHOD != 32 && FLT_EVAL_METHOD != 64)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: FLT_EVAL_METHOD: this compiler evaluates with excess precision (x87?); use SSE2 (-msse2 -mfpmath=sse) or define POLICY_ALLOW_FAST_MATH"
+#endif
+#endif
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-/* NaN or infinite becomes +0: an exponent bit test, which -ffast-math cannot remove. */
-static inline double policy_finite_or_zero(double x) {
+/* dsp-math (libdsp_math.a): the runtime's own functions. */
+double dsp_cos(double x);
+double dsp_exp(double x);
+double dsp_fabs(double x);
+double dsp_log(double x);
+double dsp_sin(double x);
+double dsp_sqrt(double x);
+double dsp_tanh(double x);
+
+static inline double policy_from_bits(uint64_t b) {
+    double x;
+    memcpy(&x, &b, sizeof x);
+    return x;
+}
+
+/* Bits as a signed integer ordered as the values are (+0 and -0 equal). */
+static inline int64_t policy_key(uint64_t b) {
+    return (b & UINT64_C(0x8000000000000000)) != 0 ? -(int64_t)(b & ~UINT64_C(0x8000000000000000)) : (int64_t)b;
+}
+
+/* The runtime's finish_action on the bits, in integer operations only, so that no
+ * floating-point optimization can remove it: NaN or infinite becomes +0, then the value
+ * is clipped to [low, high] (given as bits). */
+static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     uint64_t b;
     memcpy(&b, &x, sizeof b);
-    return (b & UINT64_C(0x7ff0000000000000)) == UINT64_C(0x7ff0000000000000) ? 0.0 : x;
+    if ((b & UINT64_C(0x7ff0000000000000)) == UINT64_C(0x7ff0000000000000)) {
+        b = 0;
+    }
+    if (policy_key(b) < policy_key(low)) {
+        b = low;
+    } else if (policy_key(b) > policy_key(high)) {
+        b = high;
+    }
+    return policy_from_bits(b);
 }
 
-static inline double policy_clip(double x, double low, double high) {
-    return x < low ? low : (x > high ? high : x);
-}
-
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("fp-contract=off")))
+#endif
 static inline void policy_act(const double obs[3], double act[2]) {
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#pragma float_control(precise, on)
+#endif
     { /* a1 = sin(s1)*cos(s2) - exp(-s3)/log(abs(s1) + 0.5) + square(s2) + sqrt(abs(s3)) + tanh(s1 - s2) */
-        const double t0 = sin(obs[0]);
-        const double t1 = cos(obs[1]);
+        const double t0 = dsp_sin(obs[0]);
+        const double t1 = dsp_cos(obs[1]);
         const double t2 = t0 * t1;
         const double t3 = -obs[2];
-        const double t4 = exp(t3);
-        const double t5 = fabs(obs[0]);
+        const double t4 = dsp_exp(t3);
+        const double t5 = dsp_fabs(obs[0]);
         const double t6 = t5 + 0.5;
-        const double t7 = log(t6);
+        const double t7 = dsp_log(t6);
         const double t8 = t4 / t7;
         const double t9 = t2 - t8;
         const double t10 = obs[1] * obs[1];
         const double t11 = t9 + t10;
-        const double t12 = fabs(obs[2]);
-        const double t13 = sqrt(t12);
+        const double t12 = dsp_fabs(obs[2]);
+        const double t13 = dsp_sqrt(t12);
         const double t14 = t11 + t13;
         const double t15 = obs[0] - obs[1];
-        const double t16 = tanh(t15);
+        const double t16 = dsp_tanh(t15);
         const double t17 = t14 + t16;
-        act[0] = policy_clip(policy_finite_or_zero(t17), (-3.5), 2.25);
+        act[0] = policy_finish(t17, UINT64_C(0xc00c000000000000), UINT64_C(0x4002000000000000)); /* [-3.5, 2.25] */
     }
     { /* a2 = -s1/(1e-7 - s2*-0.1) */
         const double t0 = -obs[0];
         const double t1 = obs[1] * (-0.1);
         const double t2 = 1e-7 - t1;
         const double t3 = t0 / t2;
-        act[1] = policy_clip(policy_finite_or_zero(t3), (-1e30), 1e30);
+        act[1] = policy_finish(t3, UINT64_C(0xc6293e5939a08cea), UINT64_C(0x46293e5939a08cea)); /* [-1e30, 1e30] */
     }
 }
 

@@ -7,52 +7,90 @@
  * Semantics (dsp docs/semantics.md): IEEE-754 float arithmetic; an action that is
  * NaN or infinite becomes 0, then it is clipped to its bounds.
  * RAM: at most 8 bytes of temporaries per call (2 x float); no heap, no recursion.
- * Compile as C99 with -ffp-contract=off (GCC's default gnu mode fuses a*b+c) and link -lm.
+ * Math: exact. Link libdsp_math.a (cargo build --release -p dsp-math [--target ...]),
+ * which computes these functions as dsp-runtime does; the actions are the runtime's, bit
+ * for bit, under any C99 compiler and optimization level (-ffast-math is refused).
  */
 #ifndef POLICY_H
 #define POLICY_H
-
-#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__ && !defined(POLICY_ALLOW_FINITE_MATH)
-#error "policy: finite-math-only (-ffast-math) breaks the NaN/inf rule of dsp policies; define POLICY_ALLOW_FINITE_MATH to rely on the bit-test guard alone"
-#endif
 
 #define POLICY_OBS_SIZE 8
 #define POLICY_ACT_SIZE 1
 #define POLICY_RAM_BYTES 8
 
-#include <math.h>
+#include <float.h>
 #include <stdint.h>
 #include <string.h>
+
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) || \
+    defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: -ffast-math (or one of its parts) changes what the policy computes; compile without it, or define POLICY_ALLOW_FAST_MATH for actions that are finite and within bounds but not the scored ones"
+#endif
+#endif
+#if !defined(FLT_EVAL_METHOD) || (FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 1 && FLT_EVAL_METHOD != 16 && FLT_EVAL_METHOD != 32 && \
+    FLT_EVAL_METHOD != 64)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: FLT_EVAL_METHOD: this compiler evaluates with excess precision (x87?); use SSE2 (-msse2 -mfpmath=sse) or define POLICY_ALLOW_FAST_MATH"
+#endif
+#endif
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-/* NaN or infinite becomes +0: an exponent bit test, which -ffast-math cannot remove. */
-static inline float policy_finite_or_zero(float x) {
+/* dsp-math (libdsp_math.a): the runtime's own functions. */
+float dsp_sinf(float x);
+
+static inline float policy_from_bits(uint32_t b) {
+    float x;
+    memcpy(&x, &b, sizeof x);
+    return x;
+}
+
+/* Bits as a signed integer ordered as the values are (+0 and -0 equal). */
+static inline int32_t policy_key(uint32_t b) {
+    return (b & UINT32_C(0x80000000)) != 0 ? -(int32_t)(b & ~UINT32_C(0x80000000)) : (int32_t)b;
+}
+
+/* The runtime's finish_action on the bits, in integer operations only, so that no
+ * floating-point optimization can remove it: NaN or infinite becomes +0, then the value
+ * is clipped to [low, high] (given as bits). */
+static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     uint32_t b;
     memcpy(&b, &x, sizeof b);
-    return (b & UINT32_C(0x7f800000)) == UINT32_C(0x7f800000) ? 0.0f : x;
+    if ((b & UINT32_C(0x7f800000)) == UINT32_C(0x7f800000)) {
+        b = 0;
+    }
+    if (policy_key(b) < policy_key(low)) {
+        b = low;
+    } else if (policy_key(b) > policy_key(high)) {
+        b = high;
+    }
+    return policy_from_bits(b);
 }
 
-static inline float policy_clip(float x, float low, float high) {
-    return x < low ? low : (x > high ? high : x);
-}
-
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("fp-contract=off")))
+#endif
 static inline void policy_act(const float obs[8], float act[1]) {
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#pragma float_control(precise, on)
+#endif
     { /* a1 = s1 + 5*s4 + s5 + s6 + sin(s2) + sin(s2 + s4 + s5) + 0.19 */
         const float t0 = 5.0f * obs[3];
         const float t1 = obs[0] + t0;
         const float t2 = t1 + obs[4];
         const float t3 = t2 + obs[5];
-        const float t4 = sinf(obs[1]);
+        const float t4 = dsp_sinf(obs[1]);
         const float t5 = t3 + t4;
         const float t6 = obs[1] + obs[3];
         const float t7 = t6 + obs[4];
-        const float t8 = sinf(t7);
+        const float t8 = dsp_sinf(t7);
         const float t9 = t5 + t8;
         const float t10 = t9 + 0.19f;
-        act[0] = policy_clip(policy_finite_or_zero(t10), (-1.0f), 1.0f);
+        act[0] = policy_finish(t10, UINT32_C(0xbf800000), UINT32_C(0x3f800000)); /* [-1.0, 1.0] */
     }
 }
 

@@ -8,39 +8,73 @@
  * Semantics (dsp docs/semantics.md): IEEE-754 double arithmetic; an action that is
  * NaN or infinite becomes 0, then it is clipped to its bounds.
  * RAM: at most 24 bytes of temporaries per call (3 x double); no heap, no recursion.
- * Compile as C99 with -ffp-contract=off (GCC's default gnu mode fuses a*b+c) and link -lm.
+ * Math: exact, and this policy calls no library function (nothing to link). The actions
+ * are the runtime's, bit for bit, under any C99 compiler and optimization level
+ * (-ffast-math is refused).
  */
 #ifndef POLICY_H
 #define POLICY_H
-
-#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__ && !defined(POLICY_ALLOW_FINITE_MATH)
-#error "policy: finite-math-only (-ffast-math) breaks the NaN/inf rule of dsp policies; define POLICY_ALLOW_FINITE_MATH to rely on the bit-test guard alone"
-#endif
 
 #define POLICY_OBS_SIZE 3
 #define POLICY_ACT_SIZE 1
 #define POLICY_RAM_BYTES 24
 
-#include <math.h>
+#include <float.h>
 #include <stdint.h>
 #include <string.h>
+
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) || \
+    defined(__ASSOCIATIVE_MATH__) || defined(__RECIPROCAL_MATH__) || defined(__NO_SIGNED_ZEROS__)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: -ffast-math (or one of its parts) changes what the policy computes; compile without it, or define POLICY_ALLOW_FAST_MATH for actions that are finite and within bounds but not the scored ones"
+#endif
+#endif
+#if !defined(FLT_EVAL_METHOD) || (FLT_EVAL_METHOD != 0 && FLT_EVAL_METHOD != 16 && FLT_EVAL_METHOD != 32 && FLT_EVAL_METHOD != 64)
+#ifndef POLICY_ALLOW_FAST_MATH
+#error "policy: FLT_EVAL_METHOD: this compiler evaluates with excess precision (x87?); use SSE2 (-msse2 -mfpmath=sse) or define POLICY_ALLOW_FAST_MATH"
+#endif
+#endif
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-/* NaN or infinite becomes +0: an exponent bit test, which -ffast-math cannot remove. */
-static inline double policy_finite_or_zero(double x) {
+static inline double policy_from_bits(uint64_t b) {
+    double x;
+    memcpy(&x, &b, sizeof x);
+    return x;
+}
+
+/* Bits as a signed integer ordered as the values are (+0 and -0 equal). */
+static inline int64_t policy_key(uint64_t b) {
+    return (b & UINT64_C(0x8000000000000000)) != 0 ? -(int64_t)(b & ~UINT64_C(0x8000000000000000)) : (int64_t)b;
+}
+
+/* The runtime's finish_action on the bits, in integer operations only, so that no
+ * floating-point optimization can remove it: NaN or infinite becomes +0, then the value
+ * is clipped to [low, high] (given as bits). */
+static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     uint64_t b;
     memcpy(&b, &x, sizeof b);
-    return (b & UINT64_C(0x7ff0000000000000)) == UINT64_C(0x7ff0000000000000) ? 0.0 : x;
+    if ((b & UINT64_C(0x7ff0000000000000)) == UINT64_C(0x7ff0000000000000)) {
+        b = 0;
+    }
+    if (policy_key(b) < policy_key(low)) {
+        b = low;
+    } else if (policy_key(b) > policy_key(high)) {
+        b = high;
+    }
+    return policy_from_bits(b);
 }
 
-static inline double policy_clip(double x, double low, double high) {
-    return x < low ? low : (x > high ? high : x);
-}
-
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("fp-contract=off")))
+#endif
 static inline void policy_act(const double obs[3], double act[1]) {
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#pragma float_control(precise, on)
+#endif
     { /* a1 = -2*s2 - (8*s2 + 2*s3)/s1 */
         const double t0 = (-2.0) * obs[1];
         const double t1 = 8.0 * obs[1];
@@ -48,7 +82,7 @@ static inline void policy_act(const double obs[3], double act[1]) {
         const double t3 = t1 + t2;
         const double t4 = t3 / obs[0];
         const double t5 = t0 - t4;
-        act[0] = policy_clip(policy_finite_or_zero(t5), (-2.0), 2.0);
+        act[0] = policy_finish(t5, UINT64_C(0xc000000000000000), UINT64_C(0x4000000000000000)); /* [-2.0, 2.0] */
     }
 }
 
