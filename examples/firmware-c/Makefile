@@ -21,8 +21,13 @@ WARNINGS := -std=c99 -Wall -Wextra -pedantic -Werror -Wdouble-promotion -Wfloat-
 CFLAGS   := $(ARCH) $(WARNINGS) -ffp-contract=off -Os -ffunction-sections -fdata-sections -Ibuild
 LDFLAGS  := $(ARCH) --specs=rdimon.specs -T link.ld -Wl,--gc-sections -nostartfiles -lm
 
-build/firmware.elf: build/policy.o build/main.o build/startup.o link.ld $(DSP_MATH)
-	$(CC) $(filter %.o,$^) $(DSP_MATH) $(LDFLAGS) -o $@
+# The archive goes after -lm -lc -lgcc: it also carries the Rust runtime's copies of sinf, memcpy, ...
+# (compiler_builtins), which must not take the place of the C library's for the rest of the
+# firmware (the plant calls newlib's sinf and cosf).
+MATH_LIB := $(if $(filter exact,$(MATH)),$(DSP_MATH))
+
+build/firmware.elf: build/policy.o build/main.o build/startup.o link.ld $(MATH_LIB)
+	$(CC) $(filter %.o,$^) $(LDFLAGS) -lc -lgcc $(MATH_LIB) -o $@
 
 # The static library with the runtime's math, for this target (an archive: only the functions
 # the policy calls are linked).

@@ -146,8 +146,9 @@ fn dsp_math_for_thumbv7em() -> PathBuf {
 }
 
 /// Builds examples/firmware-c with `policy` as exact C (dsp-math linked), runs it under QEMU
-/// and checks every probe's actions against the host runtime, bit for bit.
-fn c_firmware(policy_file: &str) -> String {
+/// and checks every probe's actions against the host runtime, bit for bit. Returns what the
+/// device printed and the image's symbols (`arm-none-eabi-nm`).
+fn c_firmware(policy_file: &str) -> (String, String) {
     // Both C tests build in examples/firmware-c/build: one at a time.
     static BUILD: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _one_at_a_time = BUILD.lock().unwrap_or_else(|e| e.into_inner());
@@ -184,13 +185,14 @@ fn c_firmware(policy_file: &str) -> String {
         let got: Vec<u32> = line[3..].iter().map(|h| u32::from_str_radix(h, 16).unwrap()).collect();
         assert_eq!(got, want, "{policy_file}: C on the device vs the host runtime: {line:?}");
     }
-    output
+    let symbols = run(Command::new("arm-none-eabi-nm").arg(build.join("firmware.elf")));
+    (output, symbols)
 }
 
 #[test]
 #[ignore = "needs qemu-system-arm, arm-none-eabi-gcc with newlib and make; .ci/run runs it"]
 fn c_firmware_matches_the_host_runtime() {
-    let output = c_firmware("CartPoleContinuous-v0.json");
+    let (output, _) = c_firmware("CartPoleContinuous-v0.json");
     assert!(output.contains("episode steps "), "{output}");
 }
 
@@ -203,5 +205,10 @@ fn c_firmware_with_sin_and_exp_matches_the_host_runtime() {
     let policy = PolicyFile::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let ops: Vec<Op> = policy.actions.iter().flat_map(|e| e.ops()).collect();
     assert!(ops.contains(&Op::Sin) && ops.contains(&Op::Exp), "{ops:?}");
-    c_firmware("LunarLanderContinuous-v2.json");
+    let (_, symbols) = c_firmware("LunarLanderContinuous-v2.json");
+    // The image calls dsp-math's functions, not newlib's (which differ from the runtime on
+    // these probes: `make MATH=platform` prints other bits for probe 3).
+    for f in ["dsp_sinf", "dsp_cosf", "dsp_expf"] {
+        assert!(symbols.lines().any(|l| l.ends_with(&format!(" T {f}"))), "{f} is not in the image");
+    }
 }
