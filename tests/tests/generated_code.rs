@@ -173,6 +173,7 @@ fn exact_configs() -> Vec<CConfig> {
             .push(CConfig { single_header: true, ..CConfig::new(compiler, &["-std=gnu11", "-O3", "-march=native"]) });
     }
     configs.push(CConfig::new("gcc", &["-std=gnu11", "-O3", "-march=native", "-ffp-contract=fast"]));
+    configs.push(CConfig::new("clang", &["-std=gnu11", "-O3", "-march=native", "-ffp-contract=fast"]));
     configs
 }
 

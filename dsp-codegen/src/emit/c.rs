@@ -276,6 +276,17 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
     // the default there) and ignores the STDC pragma; its optimize attribute turns that off for
     // this function. clang honours the pragmas, which also turn off reassociation and the other
     // value-changing optimizations that clang 14 enables without predefining a macro.
+    // clang's -ffp-contract=fast fuses across statements whatever the pragmas say (clang's
+    // documentation of -ffp-contract); a product held in a volatile object is rounded before an
+    // addition can use it. Only under clang: gcc's attribute suffices there.
+    let products = lines.iter().any(|l| l.steps.iter().any(|s| matches!(s.op, Op::Mul | Op::Square)));
+    if products {
+        body.push_str(&format!(
+            "/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is\n \
+             * rounded before any addition uses it. */\n\
+             #if defined(__clang__)\n#define {upper}_PRODUCT volatile\n#else\n#define {upper}_PRODUCT\n#endif\n\n"
+        ));
+    }
     body.push_str(
         "#if defined(__GNUC__) && !defined(__clang__)\n__attribute__((optimize(\"fp-contract=off\")))\n#endif\n",
     );
@@ -290,8 +301,10 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         body.push_str(&format!("    {{ /* a{} = {} */\n", i + 1, formulas[i]));
         for (k, step) in line.steps.iter().enumerate() {
             let args: Vec<String> = step.args.iter().map(|&a| operand(a, float, name)).collect();
+            let qualifier =
+                if matches!(step.op, Op::Mul | Op::Square) { format!("{upper}_PRODUCT ") } else { String::new() };
             body.push_str(&format!(
-                "        const {} t{k} = {};\n",
+                "        {qualifier}const {} t{k} = {};\n",
                 s.ty,
                 step_expression(step.op, &args, float, math)
             ));
@@ -306,6 +319,9 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         ));
     }
     body.push_str("}\n");
+    if products {
+        body.push_str(&format!("\n#undef {upper}_PRODUCT\n"));
+    }
 
     let math_h = if math == Math::Platform && !functions.is_empty() { "#include <math.h>\n" } else { "" };
     let includes = format!("#include <float.h>\n{math_h}#include <stdint.h>\n#include <string.h>\n\n");

@@ -123,7 +123,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     runtime.act(&[0.5, -0.2], &mut action, &mut scratch)?;
     println!("{} bytes of bytecode; at (x, v) = (0.5, -0.2) the force is {}", bytes.len(), action[0]);
 
-    let c = emit_c(&policy, &COptions { name: Name::new("spring")?, float: FloatType::F32, single_header: true })?;
+    let c = emit_c(
+        &policy,
+        &COptions { name: Name::new("spring")?, float: FloatType::F32, single_header: true, ..COptions::default() },
+    )?;
     println!("\n/* {} */\n{}", c.header_name, c.header);
     Ok(())
 }

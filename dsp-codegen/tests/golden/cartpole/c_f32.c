@@ -59,6 +59,14 @@ static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -68,8 +76,10 @@ void policy_act(const float obs[4], float act[1]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = 10*s3 + s4 */
-        const float t0 = 10.0f * obs[2];
+        POLICY_PRODUCT const float t0 = 10.0f * obs[2];
         const float t1 = t0 + obs[3];
         act[0] = policy_finish(t1, UINT32_C(0xbf800000), UINT32_C(0x3f800000)); /* [-1.0, 1.0] */
     }
 }
+
+#undef POLICY_PRODUCT

@@ -57,6 +57,14 @@ static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -66,8 +74,10 @@ void policy_act(const double obs[4], double act[1]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = 10*s3 + s4 */
-        const double t0 = 10.0 * obs[2];
+        POLICY_PRODUCT const double t0 = 10.0 * obs[2];
         const double t1 = t0 + obs[3];
         act[0] = policy_finish(t1, UINT64_C(0xbff0000000000000), UINT64_C(0x3ff0000000000000)); /* [-1.0, 1.0] */
     }
 }
+
+#undef POLICY_PRODUCT

@@ -60,6 +60,14 @@ static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -71,7 +79,7 @@ void policy_act(const float obs[3], float act[2]) {
     { /* a1 = sin(s1)*cos(s2) - exp(-s3)/log(abs(s1) + 0.5) + square(s2) + sqrt(abs(s3)) + tanh(s1 - s2) */
         const float t0 = sinf(obs[0]);
         const float t1 = cosf(obs[1]);
-        const float t2 = t0 * t1;
+        POLICY_PRODUCT const float t2 = t0 * t1;
         const float t3 = -obs[2];
         const float t4 = expf(t3);
         const float t5 = fabsf(obs[0]);
@@ -79,7 +87,7 @@ void policy_act(const float obs[3], float act[2]) {
         const float t7 = logf(t6);
         const float t8 = t4 / t7;
         const float t9 = t2 - t8;
-        const float t10 = obs[1] * obs[1];
+        POLICY_PRODUCT const float t10 = obs[1] * obs[1];
         const float t11 = t9 + t10;
         const float t12 = fabsf(obs[2]);
         const float t13 = sqrtf(t12);
@@ -91,9 +99,11 @@ void policy_act(const float obs[3], float act[2]) {
     }
     { /* a2 = -s1/(1e-7 - s2*-0.1) */
         const float t0 = -obs[0];
-        const float t1 = obs[1] * (-0.1f);
+        POLICY_PRODUCT const float t1 = obs[1] * (-0.1f);
         const float t2 = 1e-7f - t1;
         const float t3 = t0 / t2;
         act[1] = policy_finish(t3, UINT32_C(0xf149f2ca), UINT32_C(0x7149f2ca)); /* [-1e30, 1e30] */
     }
 }
+
+#undef POLICY_PRODUCT

@@ -59,6 +59,14 @@ static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -70,7 +78,7 @@ void policy_act(const double obs[3], double act[2]) {
     { /* a1 = sin(s1)*cos(s2) - exp(-s3)/log(abs(s1) + 0.5) + square(s2) + sqrt(abs(s3)) + tanh(s1 - s2) */
         const double t0 = sin(obs[0]);
         const double t1 = cos(obs[1]);
-        const double t2 = t0 * t1;
+        POLICY_PRODUCT const double t2 = t0 * t1;
         const double t3 = -obs[2];
         const double t4 = exp(t3);
         const double t5 = fabs(obs[0]);
@@ -78,7 +86,7 @@ void policy_act(const double obs[3], double act[2]) {
         const double t7 = log(t6);
         const double t8 = t4 / t7;
         const double t9 = t2 - t8;
-        const double t10 = obs[1] * obs[1];
+        POLICY_PRODUCT const double t10 = obs[1] * obs[1];
         const double t11 = t9 + t10;
         const double t12 = fabs(obs[2]);
         const double t13 = sqrt(t12);
@@ -90,9 +98,11 @@ void policy_act(const double obs[3], double act[2]) {
     }
     { /* a2 = -s1/(1e-7 - s2*-0.1) */
         const double t0 = -obs[0];
-        const double t1 = obs[1] * (-0.1);
+        POLICY_PRODUCT const double t1 = obs[1] * (-0.1);
         const double t2 = 1e-7 - t1;
         const double t3 = t0 / t2;
         act[1] = policy_finish(t3, UINT64_C(0xc6293e5939a08cea), UINT64_C(0x46293e5939a08cea)); /* [-1e30, 1e30] */
     }
 }
+
+#undef POLICY_PRODUCT

@@ -60,6 +60,14 @@ static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -69,7 +77,7 @@ void policy_act(const float obs[2], float act[2]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = s1*sin(0.5) + exp(2)*log(3) - sqrt(2)/s2 + tanh(cos(1) - abs(-0.25)) */
-        const float t0 = obs[0] * 0.47942555f;
+        POLICY_PRODUCT const float t0 = obs[0] * 0.47942555f;
         const float t1 = t0 + 8.117708f;
         const float t2 = 1.4142135f / obs[1];
         const float t3 = t1 - t2;
@@ -78,8 +86,10 @@ void policy_act(const float obs[2], float act[2]) {
     }
     { /* a2 = s1 + 0*log(-1) + square(1e30)*s2 */
         const float t0 = obs[0] + policy_from_bits(UINT32_C(0xffc00000));
-        const float t1 = policy_from_bits(UINT32_C(0x7f800000)) * obs[1];
+        POLICY_PRODUCT const float t1 = policy_from_bits(UINT32_C(0x7f800000)) * obs[1];
         const float t2 = t0 + t1;
         act[1] = policy_finish(t2, UINT32_C(0xbf800000), UINT32_C(0x3f800000)); /* [-1.0, 1.0] */
     }
 }
+
+#undef POLICY_PRODUCT

@@ -58,6 +58,14 @@ static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -67,7 +75,7 @@ void policy_act(const double obs[2], double act[2]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = s1*sin(0.5) + exp(2)*log(3) - sqrt(2)/s2 + tanh(cos(1) - abs(-0.25)) */
-        const double t0 = obs[0] * 0.479425538604203;
+        POLICY_PRODUCT const double t0 = obs[0] * 0.479425538604203;
         const double t1 = t0 + 8.117707831943255;
         const double t2 = 1.4142135623730951 / obs[1];
         const double t3 = t1 - t2;
@@ -76,8 +84,10 @@ void policy_act(const double obs[2], double act[2]) {
     }
     { /* a2 = s1 + 0*log(-1) + square(1e30)*s2 */
         const double t0 = obs[0] + policy_from_bits(UINT64_C(0xfff8000000000000));
-        const double t1 = 1.0000000000000001e60 * obs[1];
+        POLICY_PRODUCT const double t1 = 1.0000000000000001e60 * obs[1];
         const double t2 = t0 + t1;
         act[1] = policy_finish(t2, UINT64_C(0xbff0000000000000), UINT64_C(0x3ff0000000000000)); /* [-1.0, 1.0] */
     }
 }
+
+#undef POLICY_PRODUCT

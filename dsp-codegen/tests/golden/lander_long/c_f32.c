@@ -61,6 +61,14 @@ static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -70,7 +78,7 @@ void policy_act(const float obs[8], float act[1]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = s1 + 5*s4 + s5 + s6 + sin(s2) + sin(s2 + s4 + s5) + 0.19 */
-        const float t0 = 5.0f * obs[3];
+        POLICY_PRODUCT const float t0 = 5.0f * obs[3];
         const float t1 = obs[0] + t0;
         const float t2 = t1 + obs[4];
         const float t3 = t2 + obs[5];
@@ -84,3 +92,5 @@ void policy_act(const float obs[8], float act[1]) {
         act[0] = policy_finish(t10, UINT32_C(0xbf800000), UINT32_C(0x3f800000)); /* [-1.0, 1.0] */
     }
 }
+
+#undef POLICY_PRODUCT

@@ -60,6 +60,14 @@ static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -69,7 +77,7 @@ void policy_act(const double obs[8], double act[1]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = s1 + 5*s4 + s5 + s6 + sin(s2) + sin(s2 + s4 + s5) + 0.19 */
-        const double t0 = 5.0 * obs[3];
+        POLICY_PRODUCT const double t0 = 5.0 * obs[3];
         const double t1 = obs[0] + t0;
         const double t2 = t1 + obs[4];
         const double t3 = t2 + obs[5];
@@ -83,3 +91,5 @@ void policy_act(const double obs[8], double act[1]) {
         act[0] = policy_finish(t10, UINT64_C(0xbff0000000000000), UINT64_C(0x3ff0000000000000)); /* [-1.0, 1.0] */
     }
 }
+
+#undef POLICY_PRODUCT

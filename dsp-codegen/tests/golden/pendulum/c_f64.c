@@ -58,6 +58,14 @@ static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -67,12 +75,14 @@ void policy_act(const double obs[3], double act[1]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = -2*s2 - (8*s2 + 2*s3)/s1 */
-        const double t0 = (-2.0) * obs[1];
-        const double t1 = 8.0 * obs[1];
-        const double t2 = 2.0 * obs[2];
+        POLICY_PRODUCT const double t0 = (-2.0) * obs[1];
+        POLICY_PRODUCT const double t1 = 8.0 * obs[1];
+        POLICY_PRODUCT const double t2 = 2.0 * obs[2];
         const double t3 = t1 + t2;
         const double t4 = t3 / obs[0];
         const double t5 = t0 - t4;
         act[0] = policy_finish(t5, UINT64_C(0xc000000000000000), UINT64_C(0x4000000000000000)); /* [-2.0, 2.0] */
     }
 }
+
+#undef POLICY_PRODUCT

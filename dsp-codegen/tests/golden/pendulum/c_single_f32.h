@@ -68,6 +68,14 @@ static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     return policy_from_bits(b);
 }
 
+/* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
+ * rounded before any addition uses it. */
+#if defined(__clang__)
+#define POLICY_PRODUCT volatile
+#else
+#define POLICY_PRODUCT
+#endif
+
 #if defined(__GNUC__) && !defined(__clang__)
 __attribute__((optimize("fp-contract=off")))
 #endif
@@ -77,15 +85,17 @@ static inline void policy_act(const float obs[3], float act[1]) {
 #pragma float_control(precise, on)
 #endif
     { /* a1 = -2*s2 - (8*s2 + 2*s3)/s1 */
-        const float t0 = (-2.0f) * obs[1];
-        const float t1 = 8.0f * obs[1];
-        const float t2 = 2.0f * obs[2];
+        POLICY_PRODUCT const float t0 = (-2.0f) * obs[1];
+        POLICY_PRODUCT const float t1 = 8.0f * obs[1];
+        POLICY_PRODUCT const float t2 = 2.0f * obs[2];
         const float t3 = t1 + t2;
         const float t4 = t3 / obs[0];
         const float t5 = t0 - t4;
         act[0] = policy_finish(t5, UINT32_C(0xc0000000), UINT32_C(0x40000000)); /* [-2.0, 2.0] */
     }
 }
+
+#undef POLICY_PRODUCT
 
 #ifdef __cplusplus
 }
