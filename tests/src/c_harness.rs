@@ -33,11 +33,19 @@ pub struct CConfig {
     /// Every policy as one header with a `static inline` function (inlined into the caller's
     /// loop), instead of a .h/.c pair per policy.
     pub single_header: bool,
+    /// Each policy's .c compiled on its own; otherwise the .c files are concatenated into one
+    /// translation unit (valid C: every identifier is prefixed), which compiles ten times faster.
+    pub separate_units: bool,
 }
 
 impl CConfig {
     pub fn new(compiler: &'static str, flags: &[&'static str]) -> CConfig {
-        CConfig { compiler, flags: flags.iter().map(|f| f.to_string()).collect(), single_header: false }
+        CConfig {
+            compiler,
+            flags: flags.iter().map(|f| f.to_string()).collect(),
+            single_header: false,
+            separate_units: false,
+        }
     }
 
     pub fn describe(&self) -> String {
@@ -96,6 +104,7 @@ pub fn run(
     };
     let mut harness = String::from("#include <stdint.h>\n#include <stdio.h>\n#include <string.h>\n");
     let mut sources = Vec::new();
+    let mut unit = String::new();
     let mut calls = String::new();
     for (k, (policy, obs)) in policies.iter().zip(observations).enumerate() {
         let name = Name::new(&format!("p{k}")).map_err(|e| e.to_string())?;
@@ -103,8 +112,12 @@ pub fn run(
         let files = emit_c(policy, &options).map_err(|e| format!("policy {k}: {e}"))?;
         write_file(dir.path(), &files.header_name, &files.header)?;
         if let Some(source) = &files.source {
-            write_file(dir.path(), &files.source_name, source)?;
-            sources.push(dir.path().join(&files.source_name));
+            if config.separate_units {
+                write_file(dir.path(), &files.source_name, source)?;
+                sources.push(dir.path().join(&files.source_name));
+            } else {
+                unit.push_str(source);
+            }
         }
         let (n_in, n_out) = (policy.observation_size, policy.action_bounds.len());
         writeln!(harness, "#include \"{}\"", files.header_name).ok();
@@ -128,6 +141,10 @@ pub fn run(
     let harness = if float == FloatType::F32 { harness.replace("UINT64_C(", "(uint32_t)UINT64_C(") } else { harness };
     write_file(dir.path(), "harness.c", &harness)?;
     sources.push(dir.path().join("harness.c"));
+    if !unit.is_empty() {
+        write_file(dir.path(), "policies.c", &unit)?;
+        sources.push(dir.path().join("policies.c"));
+    }
 
     let exe = dir.path().join("harness");
     let mut command = Command::new(config.compiler);

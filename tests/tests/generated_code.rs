@@ -168,6 +168,8 @@ fn exact_configs() -> Vec<CConfig> {
         ] {
             configs.push(CConfig::new(compiler, flags));
         }
+        // The .h/.c pairs as a user compiles them, one file at a time.
+        configs.push(CConfig { separate_units: true, ..CConfig::new(compiler, &["-std=c99", "-O2"]) });
         // Every policy inlined into the caller's loop.
         configs
             .push(CConfig { single_header: true, ..CConfig::new(compiler, &["-std=gnu11", "-O3", "-march=native"]) });
