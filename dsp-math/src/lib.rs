@@ -3,7 +3,6 @@
 // The one crate of the workspace with `unsafe`: `#[unsafe(no_mangle)]` (edition 2024 spells
 // the attribute that way because an unmangled symbol can collide with another at link time).
 // Each function body is safe code calling the runtime's op table; see ARCHITECTURE.md.
-#![deny(unsafe_op_in_unsafe_fn)]
 
 use dsp_runtime::Op;
 

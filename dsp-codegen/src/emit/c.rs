@@ -226,12 +226,14 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         (Math::Exact, false) => {
             " * Math: exact. Link libdsp_math.a (cargo build --release -p dsp-math [--target ...]),\n \
              * which computes these functions as dsp-runtime does; the actions are the runtime's, bit\n \
-             * for bit, under any C99 compiler and optimization level (-ffast-math is refused).\n */\n"
+             * for bit, wherever C evaluates each IEEE operation as written (tested: gcc and clang,\n \
+             * -O0 to -O3, -march=native; -ffast-math and excess precision are refused).\n */\n"
         }
         (Math::Exact, true) => {
             " * Math: exact, and this policy calls no library function (nothing to link). The actions\n \
-             * are the runtime's, bit for bit, under any C99 compiler and optimization level\n \
-             * (-ffast-math is refused).\n */\n"
+             * are the runtime's, bit for bit, wherever C evaluates each IEEE operation as written\n \
+             * (tested: gcc and clang, -O0 to -O3, -march=native; -ffast-math and excess precision\n \
+             * are refused).\n */\n"
         }
         (Math::Platform, false) => {
             " * Math: platform. Link -lm. The platform's sinf, expf, ... are not the runtime's: actions\n \
@@ -239,7 +241,7 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
         }
         (Math::Platform, true) => {
             " * Math: platform, and this policy calls no library function: the actions are the\n \
-             * runtime's, bit for bit (-ffast-math is refused).\n */\n"
+             * runtime's, bit for bit, as with exact math.\n */\n"
         }
     });
 

@@ -9,8 +9,9 @@
  * NaN or infinite becomes 0, then it is clipped to its bounds.
  * RAM: at most 4 bytes of temporaries per call (1 x float); no heap, no recursion.
  * Math: exact, and this policy calls no library function (nothing to link). The actions
- * are the runtime's, bit for bit, under any C99 compiler and optimization level
- * (-ffast-math is refused).
+ * are the runtime's, bit for bit, wherever C evaluates each IEEE operation as written
+ * (tested: gcc and clang, -O0 to -O3, -march=native; -ffast-math and excess precision
+ * are refused).
  */
 #include "policy.h"
 

@@ -9,7 +9,7 @@
  * NaN or infinite becomes 0, then it is clipped to its bounds.
  * RAM: at most 8 bytes of temporaries per call (1 x double); no heap, no recursion.
  * Math: platform, and this policy calls no library function: the actions are the
- * runtime's, bit for bit (-ffast-math is refused).
+ * runtime's, bit for bit, as with exact math.
  */
 #include "policy.h"
 

@@ -9,7 +9,8 @@
  * RAM: at most 8 bytes of temporaries per call (2 x float); no heap, no recursion.
  * Math: exact. Link libdsp_math.a (cargo build --release -p dsp-math [--target ...]),
  * which computes these functions as dsp-runtime does; the actions are the runtime's, bit
- * for bit, under any C99 compiler and optimization level (-ffast-math is refused).
+ * for bit, wherever C evaluates each IEEE operation as written (tested: gcc and clang,
+ * -O0 to -O3, -march=native; -ffast-math and excess precision are refused).
  */
 #ifndef POLICY_H
 #define POLICY_H
