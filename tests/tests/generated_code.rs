@@ -176,6 +176,22 @@ fn exact_configs() -> Vec<CConfig> {
     }
     configs.push(CConfig::new("gcc", &["-std=gnu11", "-O3", "-march=native", "-ffp-contract=fast"]));
     configs.push(CConfig::new("clang", &["-std=gnu11", "-O3", "-march=native", "-ffp-contract=fast"]));
+    // Value-changing flags clang 14 predefines no macro for, so the file cannot refuse them:
+    // the pragmas, the volatile products and the integer negation and clip undo them.
+    configs.push(CConfig::new(
+        "clang",
+        &[
+            "-std=gnu11",
+            "-O3",
+            "-march=native",
+            "-fassociative-math",
+            "-freciprocal-math",
+            "-fno-signed-zeros",
+            "-fno-trapping-math",
+            "-fno-math-errno",
+            "-ffp-contract=fast",
+        ],
+    ));
     configs
 }
 

@@ -125,13 +125,16 @@ fn operand(o: Operand, float: FloatType, name: &str) -> String {
     }
 }
 
-fn step_expression(op: Op, args: &[String], float: FloatType, math: Math) -> String {
+fn step_expression(op: Op, args: &[String], float: FloatType, math: Math, name: &str) -> String {
     match op {
         Op::Add => format!("{} + {}", args[0], args[1]),
         Op::Sub => format!("{} - {}", args[0], args[1]),
         Op::Mul => format!("{} * {}", args[0], args[1]),
         Op::Div => format!("{} / {}", args[0], args[1]),
-        Op::Neg => format!("-{}", args[0]),
+        // The sign bit flipped in integer arithmetic: what `neg` is, and what no floating-point
+        // flag can rewrite (clang 14 under -freciprocal-math folds -(x/-c) into x*(1/c) even
+        // inside float_control(precise, on)).
+        Op::Neg => format!("{name}_neg({})", args[0]),
         Op::Square => format!("{} * {}", args[0], args[0]),
         Op::Sin | Op::Cos | Op::Exp | Op::Log | Op::Sqrt | Op::Tanh | Op::Abs => {
             format!("{}({})", function(op, float, math).unwrap_or_default(), args[0])
@@ -274,6 +277,15 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
          return {name}_from_bits(b);\n}}\n\n",
         ty = s.ty, bits = s.bits, key = s.key, sign = s.sign_mask, mask = s.exponent_mask
     ));
+    if lines.iter().any(|l| l.steps.iter().any(|s| s.op == Op::Neg)) {
+        body.push_str(&format!(
+            "/* -x: the sign bit flipped, also of zero and NaN. */\n\
+             static inline {ty} {name}_neg({ty} x) {{\n    {bits} b;\n    memcpy(&b, &x, sizeof b);\n    return {name}_from_bits(b ^ {sign});\n}}\n\n",
+            ty = s.ty,
+            bits = s.bits,
+            sign = s.sign_mask
+        ));
+    }
     // GCC contracts a*b+c into an FMA across statements in its GNU modes (-ffp-contract=fast,
     // the default there) and ignores the STDC pragma; its optimize attribute turns that off for
     // this function. clang honours the pragmas, which also turn off reassociation and the other
@@ -308,7 +320,7 @@ pub fn emit_c(policy: &PolicyFile, options: &COptions) -> Result<CFiles, EmitErr
             body.push_str(&format!(
                 "        {qualifier}const {} t{k} = {};\n",
                 s.ty,
-                step_expression(step.op, &args, float, math)
+                step_expression(step.op, &args, float, math, name)
             ));
         }
         body.push_str(&format!(

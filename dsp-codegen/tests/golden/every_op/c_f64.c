@@ -69,6 +69,13 @@ static inline double policy_finish(double x, uint64_t low, uint64_t high) {
     return policy_from_bits(b);
 }
 
+/* -x: the sign bit flipped, also of zero and NaN. */
+static inline double policy_neg(double x) {
+    uint64_t b;
+    memcpy(&b, &x, sizeof b);
+    return policy_from_bits(b ^ UINT64_C(0x8000000000000000));
+}
+
 /* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
  * rounded before any addition uses it. */
 #if defined(__clang__)
@@ -89,7 +96,7 @@ void policy_act(const double obs[3], double act[2]) {
         const double t0 = dsp_sin(obs[0]);
         const double t1 = dsp_cos(obs[1]);
         POLICY_PRODUCT const double t2 = t0 * t1;
-        const double t3 = -obs[2];
+        const double t3 = policy_neg(obs[2]);
         const double t4 = dsp_exp(t3);
         const double t5 = dsp_fabs(obs[0]);
         const double t6 = t5 + 0.5;
@@ -107,7 +114,7 @@ void policy_act(const double obs[3], double act[2]) {
         act[0] = policy_finish(t17, UINT64_C(0xc00c000000000000), UINT64_C(0x4002000000000000)); /* [-3.5, 2.25] */
     }
     { /* a2 = -s1/(1e-7 - s2*-0.1) */
-        const double t0 = -obs[0];
+        const double t0 = policy_neg(obs[0]);
         POLICY_PRODUCT const double t1 = obs[1] * (-0.1);
         const double t2 = 1e-7 - t1;
         const double t3 = t0 / t2;

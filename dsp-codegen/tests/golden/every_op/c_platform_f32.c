@@ -60,6 +60,13 @@ static inline float policy_finish(float x, uint32_t low, uint32_t high) {
     return policy_from_bits(b);
 }
 
+/* -x: the sign bit flipped, also of zero and NaN. */
+static inline float policy_neg(float x) {
+    uint32_t b;
+    memcpy(&b, &x, sizeof b);
+    return policy_from_bits(b ^ UINT32_C(0x80000000));
+}
+
 /* clang's -ffp-contract=fast ignores the pragmas below: a product in a volatile object is
  * rounded before any addition uses it. */
 #if defined(__clang__)
@@ -80,7 +87,7 @@ void policy_act(const float obs[3], float act[2]) {
         const float t0 = sinf(obs[0]);
         const float t1 = cosf(obs[1]);
         POLICY_PRODUCT const float t2 = t0 * t1;
-        const float t3 = -obs[2];
+        const float t3 = policy_neg(obs[2]);
         const float t4 = expf(t3);
         const float t5 = fabsf(obs[0]);
         const float t6 = t5 + 0.5f;
@@ -98,7 +105,7 @@ void policy_act(const float obs[3], float act[2]) {
         act[0] = policy_finish(t17, UINT32_C(0xc0600000), UINT32_C(0x40100000)); /* [-3.5, 2.25] */
     }
     { /* a2 = -s1/(1e-7 - s2*-0.1) */
-        const float t0 = -obs[0];
+        const float t0 = policy_neg(obs[0]);
         POLICY_PRODUCT const float t1 = obs[1] * (-0.1f);
         const float t2 = 1e-7f - t1;
         const float t3 = t0 / t2;
