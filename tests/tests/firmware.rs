@@ -212,3 +212,39 @@ fn c_firmware_with_sin_and_exp_matches_the_host_runtime() {
         assert!(symbols.lines().any(|l| l.ends_with(&format!(" T {f}"))), "{f} is not in the image");
     }
 }
+
+/// Every dsp-math function linked into one Cortex-M4F image with nothing else: no symbol of a
+/// panic path survives (the crate's panic handler is unreachable), and the size is printed.
+#[test]
+#[ignore = "needs arm-none-eabi-gcc and the thumbv7em-none-eabihf target; .ci/run runs it"]
+fn dsp_math_on_thumbv7em_has_no_panic_path() {
+    let math = dsp_math_for_thumbv7em();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = String::from("volatile float v;\nvolatile double w;\nvoid entry(void);\n");
+    let mut body = String::from("void entry(void) {\n");
+    for e in dsp_math::EXPORTS {
+        c.push_str(&format!("float {}(float);\ndouble {}(double);\n", e.f32_symbol, e.f64_symbol));
+        body.push_str(&format!("    v = {}(v);\n    w = {}(w);\n", e.f32_symbol, e.f64_symbol));
+    }
+    c.push_str(&body);
+    c.push_str("}\n");
+    std::fs::write(dir.path().join("all.c"), c).unwrap();
+    let arch = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"];
+    run(Command::new("arm-none-eabi-gcc")
+        .args(arch)
+        .args(["-Os", "-c", "all.c", "-o", "all.o"])
+        .current_dir(dir.path()));
+    run(Command::new("arm-none-eabi-gcc")
+        .args(arch)
+        .args(["-nostdlib", "-Wl,--gc-sections", "-Wl,-e,entry", "all.o"])
+        .arg(&math)
+        .args(["-o", "all.elf"])
+        .current_dir(dir.path()));
+    let symbols = run(Command::new("arm-none-eabi-nm").arg(dir.path().join("all.elf")));
+    for e in dsp_math::EXPORTS {
+        assert!(symbols.contains(&format!(" T {}\n", e.f32_symbol)), "{} not linked", e.f32_symbol);
+    }
+    let panics: Vec<&str> = symbols.lines().filter(|l| l.contains("panic") || l.contains("unwind")).collect();
+    assert!(panics.is_empty(), "panic paths in dsp-math on thumbv7em: {panics:?}");
+    eprintln!("{}", run(Command::new("arm-none-eabi-size").arg(dir.path().join("all.elf"))));
+}
