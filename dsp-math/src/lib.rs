@@ -7,8 +7,8 @@
 use dsp_runtime::Op;
 
 // Hosted targets (the host tests, a Linux controller) get std's panic handler. Bare-metal
-// targets get the one below. No function here can panic in a release build: the runtime's
-// bare-metal check (tests/bare-metal) links libm and the op table without any panic handler.
+// targets get the one below, which no function here reaches in a release build:
+// tests/tests/firmware.rs links all of them for thumbv7em and finds no panic symbol.
 #[cfg(not(target_os = "none"))]
 extern crate std;
 
