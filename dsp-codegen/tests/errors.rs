@@ -153,6 +153,13 @@ fn infix_text() {
         ),
         "{e}"
     );
+    // A left-nested sum of 1100 terms needs an evaluation stack of 1100: the runtime evaluates
+    // prefix terms from the last, so the deepest point is the first operand, s1 inside sin().
+    let deep = format!("sin(s1){}", " + s2".repeat(1099));
+    assert_eq!(
+        infix(&deep),
+        "actions[0].infix: at character 4: evaluation stack depth 1100 exceeds the limit 1024; the deepest operand is here"
+    );
 }
 
 #[test]
