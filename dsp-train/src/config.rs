@@ -428,7 +428,7 @@ pub struct SoftLength {
     /// paper's text). The reference form always does the former.
     pub terminal_only_when_completing: bool,
     /// Which form; absent in a config file means [`SoftLengthForm::Dsp`].
-    #[serde(default, skip_serializing_if = "SoftLengthForm::is_dsp")]
+    #[serde(default)]
     pub form: SoftLengthForm,
 }
 
@@ -445,12 +445,6 @@ pub enum SoftLengthForm {
     /// term); before `loc`, terminals that would complete the expression; from `loc` on, every
     /// operator, unary and binary.
     Reference,
-}
-
-impl SoftLengthForm {
-    fn is_dsp(&self) -> bool {
-        *self == SoftLengthForm::Dsp
-    }
 }
 
 /// Which priors and constraints apply, with their parameters.

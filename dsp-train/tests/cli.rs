@@ -610,7 +610,9 @@ fn without_times(mut value: serde_json::Value) -> serde_json::Value {
 
 /// The refactorings keep what a search finds: this seeded search gives, field for field and bit
 /// for bit, the policy.json the code before them wrote (dsp-train/tests/golden, written by
-/// commit d51f0bd's binary with these arguments).
+/// commit d51f0bd's binary with these arguments). One line was added to the file since: the
+/// configuration's `prior.soft_length.form`, which that code did not have and which names the
+/// form it used.
 #[test]
 fn a_seeded_search_writes_the_same_policy_as_before() {
     let dir = tempfile::tempdir().unwrap();
