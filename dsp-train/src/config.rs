@@ -613,7 +613,7 @@ pub enum LibraryError {
 }
 
 /// Checks the library `ops` and `consts` over `n_inputs` inputs: the one check, which
-/// [`crate::search::library::Library::new`] relies on too.
+/// `Library::new` (`search/library.rs`) relies on too.
 pub fn check_library(ops: &[String], consts: &[f64], n_inputs: usize) -> Result<(), LibraryError> {
     let mut seen = Vec::new();
     for name in ops {
