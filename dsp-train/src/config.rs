@@ -114,7 +114,9 @@ impl Default for SearchConfig {
             library: LibraryConfig::default(),
             prior: PriorConfig {
                 uniform_arity: true,
-                // The reference code's form, chosen by measurement (docs/training.md).
+                // dsp's form with the reference code's sigma^2 and terminal rule, chosen by
+                // measurement against the paper's and the reference code's forms
+                // (docs/training.md).
                 soft_length: Some(SoftLength {
                     loc: 10.0,
                     variance: 5.0,
@@ -323,8 +325,9 @@ impl SearchConfig {
         if self.hidden == 0 || self.hidden > 1024 {
             return Err(bad("hidden", "must be 1 to 1024"));
         }
-        let train =
-            seed_range("train_seed", self.train_seed, self.train_episodes.max(self.constant_optimization.episodes))?;
+        // Constant optimization fits on training seeds too, as many as it has episodes.
+        let fit_episodes = if self.constant_optimization.enabled { self.constant_optimization.episodes } else { 0 };
+        let train = seed_range("train_seed", self.train_seed, self.train_episodes.max(fit_episodes))?;
         let eval = seed_range("evaluation.first_seed", self.evaluation.first_seed, self.evaluation.episodes)?;
         if train.start < eval.end && eval.start < train.end {
             return Err(bad("train_seed", format!("training seeds {train:?} overlap the evaluation seeds {eval:?}")));

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+#[macro_use]
 mod cli;
 
 #[derive(Parser)]
@@ -59,7 +60,7 @@ fn main() -> ExitCode {
         Ok(cli::Outcome::Done) => ExitCode::SUCCESS,
         Ok(cli::Outcome::Interrupted(signal)) => ExitCode::from(cli::signals::exit_status(signal)),
         Err(message) => {
-            eprintln!("dsp-train: {message}");
+            tell!("dsp-train: {message}");
             ExitCode::FAILURE
         }
     }

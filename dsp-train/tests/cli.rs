@@ -624,3 +624,78 @@ fn a_seeded_search_writes_the_same_policy_as_before() {
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/pendulum-seed3.policy.json");
     assert_eq!(read(&dir.path().join("run/policy.json")), read(&golden));
 }
+
+#[test]
+fn resuming_a_finished_search_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(search(dir.path(), "run", &["--budget", "200"]).status.success());
+    let run = dir.path().join("run");
+    let before = std::fs::read(run.join("policy.json")).unwrap();
+    let again = dsp_train(&["search", "--resume", run.to_str().unwrap()]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(stdout(&again).contains("is finished (policy.json)"), "{}", stdout(&again));
+    assert_eq!(std::fs::read(run.join("policy.json")).unwrap(), before);
+}
+
+#[cfg(unix)]
+#[test]
+fn force_keeps_links_and_clears_leftover_temporary_files() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(search(dir.path(), "run", &["--budget", "200"]).status.success());
+    let run = dir.path().join("run");
+    // The policy linked into a firmware tree, and a temporary file an abrupt exit left behind.
+    let firmware = dir.path().join("firmware-policy.json");
+    std::fs::rename(run.join("policy.json"), &firmware).unwrap();
+    std::os::unix::fs::symlink(&firmware, run.join("policy.json")).unwrap();
+    std::fs::write(run.join(".tmpAbC123"), "partial").unwrap();
+    let forced = search(dir.path(), "run", &["--budget", "200", "--seed", "8", "--force"]);
+    assert!(forced.status.success(), "{}", stderr(&forced));
+    assert!(std::fs::symlink_metadata(run.join("policy.json")).unwrap().file_type().is_symlink());
+    assert!(std::fs::read_to_string(&firmware).unwrap().contains("\"seed\": 8"));
+    assert!(!run.join(".tmpAbC123").exists());
+    // A leftover temporary file alone does not make a directory "not empty".
+    let other = dir.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::write(other.join(".tmpXyZ789"), "partial").unwrap();
+    assert!(search(dir.path(), "other", &["--budget", "200"]).status.success());
+}
+
+/// The anchor's weights are bound to the checkpoints, and an anchor file the config names is
+/// copied into the run directory like `--anchor`'s.
+#[cfg(feature = "box2d")]
+#[test]
+fn a_changed_anchor_is_refused_on_resume_and_a_config_anchor_is_copied() {
+    let dir = tempfile::tempdir().unwrap();
+    let anchor_text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("anchors/LunarLanderContinuous-v2.json"))
+            .unwrap();
+    std::fs::write(dir.path().join("lander-anchor.json"), &anchor_text).unwrap();
+    let config = dir.path().join("tiny.json");
+    std::fs::write(
+        &config,
+        r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 2},
+            "constant_optimization": {"enabled": false}, "anchoring": {"anchor": "lander-anchor.json"}}"#,
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let o = dsp_train(&[
+        "search",
+        "--env",
+        "LunarLanderContinuous-v2",
+        "--out",
+        run.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--order",
+        "1,2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(run.join("anchor.json")).unwrap(), anchor_text);
+    // Another network under the same name.
+    let mut anchor: serde_json::Value = serde_json::from_str(&anchor_text).unwrap();
+    anchor["max_episode_steps"] = serde_json::json!(999);
+    std::fs::write(run.join("anchor.json"), anchor.to_string()).unwrap();
+    let resumed = dsp_train(&["search", "--resume", run.to_str().unwrap(), "--budget", "400"]);
+    assert_eq!(resumed.status.code(), Some(1), "{}", stderr(&resumed));
+    assert!(stderr(&resumed).contains("the configuration or the anchor network changed"), "{}", stderr(&resumed));
+}

@@ -13,6 +13,6 @@ pub struct BenchArgs {
 
 pub fn run(args: BenchArgs) -> CommandResult {
     let figures = dsp_train::bench::run(&args.env)?;
-    println!("{figures}");
+    say!("{figures}");
     Ok(Outcome::Done)
 }

@@ -5,13 +5,13 @@ use dsp_train::env;
 use super::{CommandResult, Outcome};
 
 pub fn run() -> CommandResult {
-    println!("{:<44} {:>4} {:>8} {:>6}  {:<11} summary", "id", "obs", "actions", "steps", "reference");
+    say!("{:<44} {:>4} {:>8} {:>6}  {:<11} summary", "id", "obs", "actions", "steps", "reference");
     for r in env::registry() {
         match r.make() {
             Some(e) => {
                 let s = e.spec();
                 let bounds: Vec<String> = s.action_bounds.iter().map(|(lo, hi)| format!("[{lo}, {hi}]")).collect();
-                println!(
+                say!(
                     "{:<44} {:>4} {:>8} {:>6}  {:<11} {}; actions in {}",
                     r.qualified_id(),
                     s.observation_size,
@@ -22,7 +22,7 @@ pub fn run() -> CommandResult {
                     bounds.join(" ")
                 );
             }
-            None => println!("{:<44} (needs `--features {}`)", r.qualified_id(), r.feature.unwrap_or("?")),
+            None => say!("{:<44} (needs `--features {}`)", r.qualified_id(), r.feature.unwrap_or("?")),
         }
     }
     Ok(Outcome::Done)

@@ -137,12 +137,12 @@ pub fn eval(args: EvalArgs) -> CommandResult {
             "episodes": stats.episodes, "first_seed": args.first_seed,
             "mean": stats.mean, "std": stats.std, "min": stats.min, "max": stats.max,
         });
-        println!("{json}");
+        say!("{json}");
     } else {
         for (i, f) in policy.formulas().iter().enumerate() {
-            println!("a{} = {f}", i + 1);
+            say!("a{} = {f}", i + 1);
         }
-        println!(
+        say!(
             "{} {}: {} episodes from seed {}: mean {:.3}  std {:.3}  min {:.3}  max {:.3}",
             registration.qualified_id(),
             args.precision.float().name(),
@@ -195,7 +195,7 @@ pub fn rollout(args: RolloutArgs) -> CommandResult {
         }
     };
     files::write_text(&args.csv, &csv)?;
-    println!(
+    say!(
         "{} steps, return {:.3}{}; wrote {}",
         episode.steps,
         episode.total_reward,

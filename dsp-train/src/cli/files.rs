@@ -27,6 +27,17 @@ const CHECKPOINT_FORMAT: &str = "dsp-checkpoint/2";
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 pub const ANCHOR_FILE: &str = "anchor.json";
 pub const ROUNDS_FILE: &str = "rounds.json";
+/// The best so far of an interrupted search that resumed a finished one: the finished
+/// `policy.json` is not overwritten.
+pub const INTERRUPTED_POLICY_FILE: &str = "policy-interrupted.json";
+
+/// Whether `dir` holds a finished policy: a `policy.json` not marked interrupted.
+pub fn has_finished_policy(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("policy.json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .is_some_and(|p| p["provenance"]["interrupted"] != serde_json::Value::Bool(true))
+}
 
 /// The directory of round `k` (from 0), searching dimension `dim` (from 0), of `rounds`.
 pub fn round_dir(out: &Path, k: usize, dim: usize, rounds: usize) -> PathBuf {
@@ -59,7 +70,7 @@ pub fn write_text(path: &Path, text: &str) -> Result<(), String> {
 /// The files and directories a search writes into its directory; `--force` removes these and
 /// nothing else.
 fn is_run_entry(name: &str) -> bool {
-    const FILES: [&str; 8] = [
+    const FILES: [&str; 9] = [
         "config.json",
         ANCHOR_FILE,
         ROUNDS_FILE,
@@ -68,6 +79,7 @@ fn is_run_entry(name: &str) -> bool {
         "hall_of_fame.csv",
         "training.png",
         "policy.json",
+        INTERRUPTED_POLICY_FILE,
     ];
     FILES.contains(&name)
         || name.strip_prefix("round-").is_some_and(|rest| {
@@ -80,15 +92,24 @@ fn is_run_entry(name: &str) -> bool {
         })
 }
 
+/// A temporary file that `write_atomically` leaves behind when the process ends between
+/// writing and renaming (a second signal's immediate exit): part of no search's output.
+fn is_leftover_temporary(name: &str) -> bool {
+    name.starts_with(".tmp")
+}
+
 /// What a new search into `dir` finds there: nothing (or no directory), or the names of what
-/// is in the way.
+/// is in the way (leftover temporary files aside).
 pub fn occupants(dir: &Path) -> Result<Vec<String>, String> {
     match std::fs::read_dir(dir) {
         Ok(entries) => {
             let mut names = Vec::new();
             for entry in entries {
                 let entry = entry.map_err(|e| format!("{}: {e}", dir.display()))?;
-                names.push(entry.file_name().to_string_lossy().into_owned());
+                let name = entry.file_name().to_string_lossy().into_owned();
+                if !is_leftover_temporary(&name) {
+                    names.push(name);
+                }
             }
             names.sort();
             Ok(names)
@@ -101,14 +122,19 @@ pub fn occupants(dir: &Path) -> Result<Vec<String>, String> {
     }
 }
 
-/// Removes an earlier search's files from `dir` (for `--force`), leaving anything else.
+/// Removes an earlier search's files from `dir` (for `--force`), and leftover temporary files,
+/// leaving anything else. A symbolic link stays: the new search writes through it.
 pub fn clear_run(dir: &Path) -> Result<(), String> {
-    for name in occupants(dir)? {
-        if !is_run_entry(&name) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(()) };
+    for entry in entries {
+        let entry = entry.map_err(|e| format!("{}: {e}", dir.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let path = dir.join(&name);
+        let kind = entry.file_type().map_err(|e| format!("{}: {e}", path.display()))?;
+        if kind.is_symlink() || !(is_run_entry(&name) || is_leftover_temporary(&name)) {
             continue;
         }
-        let path = dir.join(&name);
-        let removed = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+        let removed = if kind.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
         removed.map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
@@ -123,26 +149,31 @@ struct ConfigFile {
     config: SearchConfig,
 }
 
-/// What a checkpoint must have been written under: a hash of the environment and every field
-/// of the configuration but the budget (which a resume may raise; docs/training.md).
-pub fn fingerprint(env: &str, config: &SearchConfig) -> String {
+/// What a checkpoint must have been written under: a hash of the environment, every field of
+/// the configuration but the budget (which a resume may raise; docs/training.md), and the
+/// anchor network's file (`anchor`, empty without one), whose weights shape every reward.
+pub fn fingerprint(env: &str, config: &SearchConfig, anchor: &str) -> Result<String, String> {
     use sha2::Digest;
     let mut bound = config.clone();
     bound.budget = 0;
-    let text = serde_json::to_string(&(env, &bound)).unwrap_or_default();
-    let digest = sha2::Sha256::digest(text.as_bytes());
-    digest.iter().take(16).map(|b| format!("{b:02x}")).collect()
+    let text = serde_json::to_string(&(env, &bound)).map_err(|e| format!("config: {e}"))?;
+    let mut hash = sha2::Sha256::new();
+    hash.update(text.as_bytes());
+    hash.update([0]);
+    hash.update(anchor.as_bytes());
+    Ok(hash.finalize().iter().take(16).map(|b| format!("{b:02x}")).collect())
 }
 
-pub fn write_config(dir: &Path, env: &str, config: &SearchConfig) -> Result<(), String> {
-    let file = ConfigFile { env: env.to_string(), fingerprint: fingerprint(env, config), config: config.clone() };
+pub fn write_config(dir: &Path, env: &str, config: &SearchConfig, fingerprint: &str) -> Result<(), String> {
+    let file = ConfigFile { env: env.to_string(), fingerprint: fingerprint.to_string(), config: config.clone() };
     let text = serde_json::to_string_pretty(&file).map_err(|e| e.to_string())?;
     write_text(&dir.join("config.json"), &format!("{text}\n"))
 }
 
-/// The environment and configuration of the search in `dir`, checked against the fingerprint
-/// written with them (a hand-edited config.json would resume checkpoints it did not write).
-pub fn read_config(dir: &Path) -> Result<(String, SearchConfig), String> {
+/// The environment, configuration and fingerprint of the search in `dir`; the caller checks the
+/// fingerprint once it has the anchor (a hand-edited config.json would otherwise resume
+/// checkpoints it did not write).
+pub fn read_config(dir: &Path) -> Result<(String, SearchConfig, String), String> {
     let path = dir.join("config.json");
     let text =
         std::fs::read_to_string(&path).map_err(|e| format!("{}: {e} (is this a search directory?)", path.display()))?;
@@ -151,13 +182,13 @@ pub fn read_config(dir: &Path) -> Result<(String, SearchConfig), String> {
         return Err(format!("{}: not a search's config.json (expected a JSON object)", path.display()));
     }
     let file: ConfigFile = serde_json::from_value(value).map_err(|e| format!("{}: {e}", path.display()))?;
-    if file.fingerprint != fingerprint(&file.env, &file.config) {
+    if file.fingerprint.is_empty() {
         return Err(format!(
-            "{}: its content no longer matches the fingerprint it was written with; a search resumes only under the configuration it started with (start a new one with --force to change it)",
+            "{}: written by an older dsp, without the fingerprint that binds its checkpoints; start the search again with --force",
             path.display()
         ));
     }
-    Ok((file.env, file.config))
+    Ok((file.env, file.config, file.fingerprint))
 }
 
 #[derive(Serialize, Deserialize)]
@@ -195,6 +226,13 @@ pub fn read_checkpoint(dir: &Path, fingerprint: &str) -> Result<Vec<RunState>, S
     }
     let mut states = checkpoint.states;
     states.sort_by_key(|s| s.restart);
+    if states.iter().enumerate().any(|(k, s)| s.restart != k) {
+        return Err(format!(
+            "{}: its restarts are not numbered 0 to {}",
+            path.display(),
+            states.len().saturating_sub(1)
+        ));
+    }
     Ok(states)
 }
 

@@ -1,6 +1,23 @@
 //! The commands of `dsp-train`, one module each: parse, validate, call the library, print.
 //! Only this layer touches files, the terminal and signals.
 
+/// `println!` that cannot panic: a closed pipe or a hung-up terminal (after SIGHUP) must not
+/// turn an orderly stop into a crash, so a failed write of a message is dropped.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+/// `eprintln!` that cannot panic, for the same reason as [`say!`].
+macro_rules! tell {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 pub mod bench;
 pub mod envs;
 pub mod eval;

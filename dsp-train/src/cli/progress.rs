@@ -17,10 +17,12 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::files;
 use super::signals::StopRequest;
 
-/// Tells once, on the first poll after a signal, that the search is stopping.
-fn announce_stop(stop: &StopRequest, announced: &AtomicBool, what: &str) {
+/// Tells once, on the first poll after a signal, that the search is stopping (above the bar, if
+/// one is drawn).
+fn announce_stop(stop: &StopRequest, announced: &AtomicBool, bar: &ProgressBar, what: &str) {
     if stop.requested() && !announced.swap(true, Ordering::SeqCst) {
-        eprintln!("\ndsp-train: {} received: stopping {what} (send it again to quit at once)", stop.signal_name());
+        let again = if stop.signal_name() == "SIGHUP" { "" } else { " (send it again to quit at once)" };
+        bar.suspend(|| tell!("dsp-train: {} received: stopping {what}{again}", stop.signal_name()));
     }
 }
 
@@ -118,7 +120,7 @@ impl Observer for RunProgress {
             states.iter().flatten().cloned().collect()
         };
         if !self.terminal {
-            eprintln!(
+            tell!(
                 "{}{:.0?} restart {} iteration {}/{}  {:.0} expr/s  {}",
                 self.label,
                 Duration::from_secs(self.start.elapsed().as_secs()),
@@ -139,7 +141,7 @@ impl Observer for RunProgress {
     }
 
     fn should_stop(&self) -> bool {
-        announce_stop(&self.stop, &self.announced, "after this iteration");
+        announce_stop(&self.stop, &self.announced, &self.bar, "after this iteration");
         self.stop.requested()
     }
 }
@@ -197,7 +199,7 @@ impl Observer for StageProgress {
     fn checkpoint(&self, _: &RunState) {}
 
     fn should_stop(&self) -> bool {
-        announce_stop(&self.stop, &self.announced, "before the next step");
+        announce_stop(&self.stop, &self.announced, &self.spinner, "before the next step");
         self.stop.requested()
     }
 
@@ -215,7 +217,7 @@ impl Observer for StageProgress {
         let key = (std::mem::discriminant(&stage), step);
         let mut last = self.last_line.lock().unwrap_or_else(|e| e.into_inner());
         if last.map(|(s, k)| (std::mem::discriminant(&s), k)) != Some(key) {
-            eprintln!("{text}");
+            tell!("{text}");
             *last = Some((stage, step));
         }
     }

@@ -90,6 +90,8 @@ struct Setup {
     /// Whether config.json must be (re)written: always for a new search; on resume, when the
     /// budget was raised.
     write_config: bool,
+    /// On resume, the fingerprint config.json was written with.
+    stored_fingerprint: Option<String>,
 }
 
 /// A new search: the defaults for the environment, then the config file, then the flags.
@@ -123,7 +125,17 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         order: args.order.clone(),
         fix: args.fix.clone(),
     };
-    let config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
+    let mut config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
+    // An anchor file the config file names is read like --anchor's (relative to the config
+    // file) and copied into the run directory, so that a resume finds the same network there.
+    if anchor_file.is_none() && !matches!(config.anchoring.anchor.as_str(), "builtin" | "none") {
+        let base = args.config.as_deref().and_then(Path::parent).unwrap_or(Path::new(""));
+        let path = base.join(&config.anchoring.anchor);
+        let text = std::fs::read_to_string(&path).map_err(|e| format!("anchoring.anchor {}: {e}", path.display()))?;
+        MlpAnchor::from_json(&text).map_err(|e| format!("anchoring.anchor {}: {e}", path.display()))?;
+        anchor_file = Some(text);
+        config.anchoring.anchor = files::ANCHOR_FILE.to_string();
+    }
     let out = args.out.clone().unwrap_or_default();
     let occupants = files::occupants(&out)?;
     if !occupants.is_empty() && !args.force {
@@ -134,12 +146,12 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         };
         return Err(format!("--out {}: {what}", out.display()).into());
     }
-    Ok(Setup { env_id, out, config, anchor_file, resuming: false, write_config: true })
+    Ok(Setup { env_id, out, config, anchor_file, resuming: false, write_config: true, stored_fingerprint: None })
 }
 
 /// A resumed search: the directory's configuration, which no flag may change but a budget raise.
 fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
-    let (env_id, mut config) = files::read_config(dir)?;
+    let (env_id, mut config, stored_fingerprint) = files::read_config(dir)?;
     let keep = |flag: &str, given: String, stored: String| -> Result<(), String> {
         if given == stored {
             Ok(())
@@ -170,7 +182,15 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
         write_config = budget != config.budget;
         config.budget = budget;
     }
-    Ok(Setup { env_id, out: dir.to_path_buf(), config, anchor_file: None, resuming: true, write_config })
+    Ok(Setup {
+        env_id,
+        out: dir.to_path_buf(),
+        config,
+        anchor_file: None,
+        resuming: true,
+        write_config,
+        stored_fingerprint: Some(stored_fingerprint),
+    })
 }
 
 pub fn run(args: SearchArgs) -> CommandResult {
@@ -178,14 +198,14 @@ pub fn run(args: SearchArgs) -> CommandResult {
         Some(dir) => resumed_search(&args, dir)?,
         None => new_search(&args)?,
     };
-    let Setup { env_id, out, mut config, anchor_file, resuming, write_config } = setup;
+    let Setup { env_id, out, mut config, anchor_file, resuming, write_config, stored_fingerprint } = setup;
     let registration = env::lookup(&env_id)?;
     let spec = env::make(&env_id)?.spec().clone();
 
     config.validate().map_err(|e| format!("config: {e}"))?;
     let iterations = config.iterations();
     if config.budget % config.batch_size != 0 {
-        eprintln!(
+        tell!(
             "note: budget {} is not a multiple of the batch size {}: each restart samples {} expressions ({iterations} iterations)",
             config.budget,
             config.batch_size,
@@ -194,10 +214,23 @@ pub fn run(args: SearchArgs) -> CommandResult {
         config.budget = iterations * config.batch_size;
     }
     let pool = thread_pool(args.threads)?;
-    let anchor = load_anchor(&config.anchoring.anchor, anchor_file.as_deref(), &spec, &out)?;
+    let (anchor, anchor_text) = match load_anchor(&config.anchoring.anchor, anchor_file.as_deref(), &spec, &out)? {
+        Some((anchor, text)) => (Some(anchor), text),
+        None => (None, String::new()),
+    };
     config.validate_for(&spec, anchor.is_some()).map_err(|e| format!("config: {e}"))?;
     let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
-    let fingerprint = files::fingerprint(&spec.qualified_id(), &config);
+    // The anchor's weights are part of what a checkpoint was computed under.
+    let fingerprint = files::fingerprint(&spec.qualified_id(), &config, &anchor_text)?;
+    if let Some(stored) = &stored_fingerprint {
+        if *stored != fingerprint {
+            return Err(format!(
+                "{}: its content no longer matches the fingerprint it was written with (the configuration or the anchor network changed: {stored}, now {fingerprint}); a search resumes only under what it started with (start a new one with --force to change it)",
+                out.join("config.json").display()
+            )
+            .into());
+        }
+    }
     let n_rounds = plan.rounds.len();
     let records = if resuming { files::read_rounds(&out)? } else { Vec::new() };
     plan.after(&records).map_err(|e| format!("{}: {e}", out.join(files::ROUNDS_FILE).display()))?;
@@ -219,6 +252,10 @@ pub fn run(args: SearchArgs) -> CommandResult {
             }
         }
     }
+    if resuming && records.len() == n_rounds && !write_config && files::has_finished_policy(&out) {
+        say!("the search in {} is finished (policy.json); raise --budget to search further", out.display());
+        return Ok(Outcome::Done);
+    }
     // Everything is checked: now the directory.
     if args.force {
         files::clear_run(&out)?;
@@ -228,7 +265,7 @@ pub fn run(args: SearchArgs) -> CommandResult {
         files::write_text(&out.join(files::ANCHOR_FILE), text)?;
     }
     if write_config {
-        files::write_config(&out, &spec.qualified_id(), &config)?;
+        files::write_config(&out, &spec.qualified_id(), &config, &fingerprint)?;
     }
     let stop = StopRequest::install()?;
 
@@ -251,9 +288,9 @@ pub fn run(args: SearchArgs) -> CommandResult {
             }
             files::write_text(&out.join("policy.json"), &policy.to_json())?;
             for (i, formula) in policy.formulas().iter().enumerate() {
-                println!("a{} = {formula}", i + 1);
+                say!("a{} = {formula}", i + 1);
             }
-            println!(
+            say!(
                 "train reward {:.3} (restart {}), held-out mean over {} episodes {:.3} (std {:.3}){}",
                 finished.found.reward,
                 finished.restart,
@@ -266,40 +303,44 @@ pub fn run(args: SearchArgs) -> CommandResult {
                     String::new()
                 }
             );
-            println!("wrote {}", out.join("policy.json").display());
+            say!("wrote {}", out.join("policy.json").display());
             Ok(Outcome::Done)
         }
         SearchOutcome::Hybrid => {
-            println!(
+            say!(
                 "a dimension is fixed to the anchor, so the policy is not fully symbolic: the result is the last hybrid in {}",
                 out.join(files::ROUNDS_FILE).display()
             );
             Ok(Outcome::Done)
         }
         SearchOutcome::Stopped(stopped) => {
-            let Stopped { round, dim, best, expr, policy } = *stopped;
+            let Stopped { round, dim, best, policy } = *stopped;
             // The best so far stays on disk: the checkpoint and hall of fame of the round, the
             // rounds before it in rounds.json, and the policy itself once it is symbolic.
-            match policy {
-                Some(mut policy) => {
+            match (policy, best) {
+                (Some(mut policy), Some((best, _))) => {
                     policy.provenance = Some(interrupted_provenance(&rounds.config, best.reward));
-                    files::write_text(&out.join("policy.json"), &policy.to_json())?;
+                    // A finished policy from before this resume stays as it is.
+                    let file =
+                        if files::has_finished_policy(out) { files::INTERRUPTED_POLICY_FILE } else { "policy.json" };
+                    files::write_text(&out.join(file), &policy.to_json())?;
                     let when = if round == n_rounds {
                         "before constant optimization and the held-out evaluation finished: the expression found is in"
                     } else {
                         "best so far written to"
                     };
-                    eprintln!("interrupted {when} {}", out.join("policy.json").display());
+                    tell!("interrupted: {when} {}", out.join(file).display());
                 }
-                None => eprintln!(
+                (_, Some((best, expr))) => tell!(
                     "interrupted in round {}/{n_rounds}: best so far a{} = {expr} (train reward {:.3}), in {}",
                     round + 1,
                     dim + 1,
                     best.reward,
                     files::round_dir(out, round, dim, n_rounds).join("hall_of_fame.csv").display()
                 ),
+                (_, None) => tell!("interrupted before round {}/{n_rounds} scored an expression", round + 1),
             }
-            eprintln!("continue with --resume {}", out.display());
+            tell!("continue with --resume {}", out.display());
             Ok(Outcome::Interrupted(host.stop.signal()))
         }
     }
@@ -360,7 +401,7 @@ impl Observer for CliHost {
 impl Host for CliHost {
     fn round_started(&mut self, k: usize, rounds: usize, search: &Search, states: &[RunState]) {
         if rounds > 1 {
-            println!("round {}/{rounds}: dimension {} of {}", k + 1, search.dim + 1, search.spec.qualified_id());
+            say!("round {}/{rounds}: dimension {} of {}", k + 1, search.dim + 1, search.spec.qualified_id());
         }
         let label = if rounds > 1 { format!("round {}/{rounds} a{}  ", k + 1, search.dim + 1) } else { String::new() };
         let dir = self.round_dir(k, search);
@@ -392,7 +433,7 @@ impl Host for CliHost {
     fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError> {
         let Some(record) = records.last() else { return Ok(()) };
         if self.rounds > 1 {
-            println!(
+            say!(
                 "round {}/{}: a{} = {}  train {:.3}  held-out {:.3} (std {:.3}) for {}",
                 record.round,
                 self.rounds,
@@ -404,9 +445,12 @@ impl Host for CliHost {
                 record.policy
             );
         } else {
-            println!(
+            say!(
                 "found a1 = {}  train {:.3}  held-out {:.3} (std {:.3})",
-                record.expr, record.train_reward, result.heldout.mean, result.heldout.std
+                record.expr,
+                record.train_reward,
+                result.heldout.mean,
+                result.heldout.std
             );
         }
         files::write_rounds(&self.out, records).map_err(fail)
@@ -436,7 +480,7 @@ fn load_anchor(
     given: Option<&str>,
     spec: &env::EnvSpec,
     dir: &Path,
-) -> Result<Option<Arc<MlpAnchor>>, Failure> {
+) -> Result<Option<(Arc<MlpAnchor>, String)>, Failure> {
     let text = match choice {
         "none" => return Ok(None),
         "builtin" => match anchoring::builtin_anchor(&spec.qualified_id()) {
@@ -460,5 +504,5 @@ fn load_anchor(
         },
     };
     let anchor = MlpAnchor::from_json(&text).map_err(|e| format!("anchor {choice}: {e}"))?;
-    Ok(Some(Arc::new(anchor)))
+    Ok(Some((Arc::new(anchor), text)))
 }

@@ -1,8 +1,10 @@
 //! SIGINT, SIGTERM and SIGHUP: the first asks the search to stop at the next iteration (or the
-//! next step after the runs) and write what it has; a second ends the process at once.
+//! next step after the runs) and write what it has; a second SIGINT or SIGTERM ends the process
+//! at once.
 //!
 //! A batch scheduler sends SIGTERM before it kills a job, and a closed terminal sends SIGHUP:
-//! both get what Ctrl-C gets.
+//! both get what Ctrl-C gets. A hangup often arrives twice (from the kernel to the foreground
+//! group, and from the shell to its jobs), so SIGHUP never forces the immediate exit.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -24,12 +26,14 @@ impl StopRequest {
             let fail = |e: std::io::Error| format!("cannot handle signal {signal}: {e}");
             // The order matters: the shutdown handler runs first and sees the flag still unset
             // on the first signal; the second signal finds it set and exits.
-            signal_hook::flag::register_conditional_shutdown(
-                signal,
-                i32::from(exit_status(signal)),
-                Arc::clone(&stop.requested),
-            )
-            .map_err(fail)?;
+            if signal != SIGHUP {
+                signal_hook::flag::register_conditional_shutdown(
+                    signal,
+                    i32::from(exit_status(signal)),
+                    Arc::clone(&stop.requested),
+                )
+                .map_err(fail)?;
+            }
             signal_hook::flag::register_usize(signal, Arc::clone(&stop.signal), signal as usize).map_err(fail)?;
             signal_hook::flag::register(signal, Arc::clone(&stop.requested)).map_err(fail)?;
         }

@@ -70,14 +70,14 @@ pub fn run(args: StabilityArgs) -> CommandResult {
         if let Some((p, path)) = &portrait {
             json["portrait"] = serde_json::json!({"file": path.display().to_string(), "criterion": p.criterion, "fraction": p.fraction()});
         }
-        println!("{json}");
+        say!("{json}");
         return Ok(Outcome::Done);
     }
     let names = dsp_train::stability::Model::state_names(&a.model);
-    println!("{env_id}: a = {}", policy.formulas()[0]);
+    say!("{env_id}: a = {}", policy.formulas()[0]);
     let state: Vec<String> = names.iter().zip(&a.equilibrium).map(|(n, v)| format!("{n} = {v:.6}")).collect();
-    println!("equilibrium: {} ({})", a.equilibrium_description, state.join(", "));
-    println!(
+    say!("equilibrium: {} ({})", a.equilibrium_description, state.join(", "));
+    say!(
         "action there: {:.6}{}",
         a.action,
         if a.saturated && !a.raw_action.is_finite() {
@@ -95,7 +95,7 @@ pub fn run(args: StabilityArgs) -> CommandResult {
         }
     );
     if !a.at_equilibrium() {
-        println!(
+        say!(
             "note: under the policy this is not an equilibrium (dx/dt = {:?}); the linearization there describes the flow, not stability",
             a.residual
         );
@@ -113,23 +113,23 @@ pub fn run(args: StabilityArgs) -> CommandResult {
             })
             .collect();
         let verdict = if judged { l.verdict.name() } else { "no verdict: not an equilibrium" };
-        println!("{label:<13} eigenvalues {}  => {verdict}", values.join(", "));
+        say!("{label:<13} eigenvalues {}  => {verdict}", values.join(", "));
     };
     show("uncontrolled", &a.uncontrolled, true);
     show("with policy", &a.controlled, a.at_equilibrium());
     match &a.shifted {
         Some(s) => {
             let state: Vec<String> = names.iter().zip(&s.state).map(|(n, v)| format!("{n} = {v:.6}")).collect();
-            println!("the closed loop's equilibrium nearby: {} (action {:.6})", state.join(", "), s.action);
+            say!("the closed loop's equilibrium nearby: {} (action {:.6})", state.join(", "), s.action);
             show("there", &s.controlled, true);
         }
         None if !a.at_equilibrium() => {
-            println!("the closed loop has no equilibrium within 0.5 of it (Newton's method)")
+            say!("the closed loop has no equilibrium within 0.5 of it (Newton's method)")
         }
         None => {}
     }
     if let Some((p, path)) = portrait {
-        println!(
+        say!(
             "phase portrait: {:.1}% of a {}x{} grid of initial conditions {}; wrote {}",
             100.0 * p.fraction(),
             args.grid,

@@ -55,10 +55,9 @@ pub struct Stopped {
     pub round: usize,
     /// The dimension that round searches (from 0).
     pub dim: usize,
-    /// The round's best expression so far, as scored and as text.
-    pub best: Scored,
-    /// See `best`: the expression in infix, as dsp-codegen prints it.
-    pub expr: String,
+    /// The round's best expression so far, as scored and as infix text (as dsp-codegen prints
+    /// it); `None` if the round had not scored one yet.
+    pub best: Option<(Scored, String)>,
     /// The policy it completes, if every other dimension is an expression.
     pub policy: Option<PolicyFile>,
 }
@@ -92,6 +91,10 @@ impl Rounds {
         let first = records.len().min(n - 1);
         for k in first..n {
             let search = self.round(k, &records)?;
+            // A stop asked for between rounds (during the last one's held-out evaluation).
+            if host.should_stop() {
+                return Ok(stopped(k, &search, None));
+            }
             let mut states = match host.saved_states(k, &search)? {
                 Some(states) if states.len() == self.config.restarts => states,
                 Some(states) => {
@@ -107,14 +110,20 @@ impl Rounds {
             // restarts run in lockstep, so each one's logged time is the round's.
             let spent_before = states.iter().filter_map(|s| s.log.last()).map(|l| l.seconds).fold(0.0, f64::max);
             let started = Instant::now();
+            let iterations_before: usize = states.iter().map(|s| s.iteration).sum();
             host.round_started(k, n, &search, &states);
             search.run(&mut states, &*host);
             host.runs_ended(k, &search, &states)?;
-            let (_, best) = search.best(&states).ok_or(SearchError::NothingEvaluated)?;
+            let best = search.best(&states).map(|(_, best)| best);
             if host.should_stop() {
                 return Ok(stopped(k, &search, best));
             }
-            if k == records.len() {
+            let best = best.ok_or(SearchError::NothingEvaluated)?;
+            // Only the last round runs again once recorded (`first` above), and only when a
+            // resume raised the budget: then its record is made anew from where it got to.
+            let advanced = states.iter().map(|s| s.iteration).sum::<usize>() > iterations_before;
+            if k == records.len() || advanced {
+                records.truncate(k);
                 // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
                 let result = search.round_result(&states)?;
                 records.push(RoundRecord {
@@ -139,7 +148,7 @@ impl Rounds {
             let started = Instant::now();
             host.finishing();
             let Some(mut finished) = search.finish_observed(&states, &*host)? else {
-                return Ok(stopped(n, &search, best));
+                return Ok(stopped(n, &search, Some(best)));
             };
             if let Some(p) = finished.policy.provenance.as_mut() {
                 // Every round's search and held-out evaluation, then these final steps.
@@ -158,13 +167,12 @@ impl Rounds {
     }
 }
 
-fn stopped(round: usize, search: &Search, best: &Scored) -> Outcome {
+fn stopped(round: usize, search: &Search, best: Option<&Scored>) -> Outcome {
     Outcome::Stopped(Box::new(Stopped {
         round,
         dim: search.dim,
-        best: best.clone(),
-        expr: dsp_codegen::infix::print(&search.library.expr(&best.tokens)),
-        policy: search.policy(&best.tokens),
+        best: best.map(|b| (b.clone(), dsp_codegen::infix::print(&search.library.expr(&b.tokens)))),
+        policy: best.and_then(|b| search.policy(&b.tokens)),
     }))
 }
 
