@@ -85,7 +85,10 @@ impl std::fmt::Display for ExprError {
             }
             ExprError::TooManyInputs => write!(f, "more than 255 inputs"),
             ExprError::TooDeep { position } => {
-                write!(f, "token {position}: nested deeper than {MAX_DEPTH} operators")
+                write!(
+                    f,
+                    "token {position} lies below more than {MAX_DEPTH} operators (every term of a long sum or product adds one)"
+                )
             }
         }
     }

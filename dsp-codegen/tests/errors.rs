@@ -156,7 +156,10 @@ fn infix_text() {
         .strip_prefix("actions[0].infix: at character ")
         .and_then(|rest| rest.split_once(": "))
         .unwrap_or_else(|| panic!("{e}"));
-    assert_eq!(message, "token 513: nested deeper than 512 operators", "{e}");
+    assert_eq!(
+        message, "token 513 lies below more than 512 operators (every term of a long sum or product adds one)",
+        "{e}"
+    );
     assert_eq!(deep.chars().nth(at.parse().unwrap()), Some('+'), "{e}");
 }
 
