@@ -6,6 +6,31 @@
 //! observation order and precision, same reward, same seeding. Their physics call the platform's
 //! math library (`f64::sin`, ...) as the Python references do; the *policy* is what computes with
 //! `libm` (docs/semantics.md).
+//!
+//! The crate stands on its own: a controller written in plain Rust runs in the environments
+//! without the search. An episode of `Pendulum-v0` under a hand-written PD law, from the seed
+//! gym 0.15.4's `env.seed(7)` would give:
+//!
+//! ```
+//! let mut env = dsp_envs::make("Pendulum-v0").unwrap();
+//! let spec = env.spec().clone();
+//! let mut obs = vec![0.0; spec.observation_size];
+//! env.reset(7, &mut obs);
+//! let mut total = 0.0;
+//! loop {
+//!     // obs = [cos(theta), sin(theta), theta_dot]
+//!     let action = [-2.0 * obs[1] - 0.5 * obs[2]];
+//!     let step = env.step(&action, &mut obs);
+//!     total += step.reward;
+//!     if step.done() {
+//!         break;
+//!     }
+//! }
+//! assert!(total < 0.0 && total > -2000.0, "{total}");
+//! ```
+//!
+//! A user's own environment implements [`Env`] and is searched through
+//! [`Registration::custom`]; its [`EnvSpec::reference`] is `None`.
 
 #[cfg(feature = "box2d")]
 mod box2d;
