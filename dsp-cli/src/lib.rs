@@ -1,5 +1,6 @@
 //! The command-line layer shared by `dsp-train` and `dsp-codegen`: the only code in the
-//! workspace that writes files, so that both tools write them the same way.
+//! workspace that writes files, so that both tools write them the same way. (Quoting user text
+//! in error lines is `dsp_codegen::infix::excerpt`, which the libraries use too.)
 //!
 //! The libraries (dsp-runtime, dsp-codegen, dsp-train) do no I/O; their binaries turn arguments
 //! into a validated configuration, call the library, and write the results with
@@ -71,25 +72,6 @@ fn resolve_links(path: &Path) -> std::io::Result<PathBuf> {
     }
     Err(std::io::Error::other("too many levels of symbolic links"))
 }
-
-/// User-given text for an error message, quoted, cut after `limit` characters so that a long
-/// expression does not flood the terminal.
-///
-/// ```
-/// assert_eq!(dsp_cli::excerpt("s1 + s2", 20), "\"s1 + s2\"");
-/// assert_eq!(dsp_cli::excerpt("s1 + s2 + s3", 4), "\"s1 +\"... (8 more characters)");
-/// ```
-pub fn excerpt(text: &str, limit: usize) -> String {
-    let mut chars = text.chars();
-    let head: String = chars.by_ref().take(limit).collect();
-    match chars.count() {
-        0 => format!("{head:?}"),
-        rest => format!("{head:?}... ({rest} more characters)"),
-    }
-}
-
-/// How far to quote user input in an error line.
-pub const EXCERPT_CHARS: usize = 80;
 
 #[cfg(test)]
 mod tests {

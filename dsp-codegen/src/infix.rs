@@ -16,8 +16,6 @@
 
 use dsp_runtime::{Notation, Op};
 
-use dsp_runtime::{MAX_PROGRAM_TOKENS, ProgramErrorKind};
-
 use crate::expr::{Expr, ExprError, Term, number_text};
 
 /// A syntax error at a character position (0-based, counted in chars).
@@ -70,64 +68,34 @@ pub fn parse(text: &str, n_inputs: usize) -> Result<Expr, InfixError> {
     let mut terms = Vec::new();
     let mut positions = Vec::new();
     flatten(node, &mut terms, &mut positions);
+    // The checks that run on the prefix terms (the evaluation stack's depth, the operators a
+    // term lies below) name a term; the error names that term's character.
     Expr::new(terms, n_inputs).map_err(|e| {
-        // The runtime's checks run on the prefix terms; name the character of the term where
-        // the limit is passed.
-        let term = match e {
-            ExprError::Program(p) => match p.kind {
-                ProgramErrorKind::TooDeep { .. } => deepest_leaf(&positions.iter().map(|&(t, _)| t).collect::<Vec<_>>()),
-                _ => p.position,
-            },
-            ExprError::NonFiniteConst { position } => position,
+        let term = match &e {
+            ExprError::Program(p) => p.position,
+            ExprError::NonFiniteConst { position } | ExprError::TooDeep { position } => *position,
             ExprError::TooManyInputs => 0,
-            ExprError::TooDeep { position } => position,
         };
-        let position = positions.get(term).map_or(0, |&(_, at)| at);
-        let message = match e {
-            ExprError::Program(p) if p.kind == ProgramErrorKind::TooLong => {
-                format!("the expression passes {MAX_PROGRAM_TOKENS} tokens here (its prefix token {term}); a program has at most {MAX_PROGRAM_TOKENS}")
-            }
-            ExprError::Program(p) if matches!(p.kind, ProgramErrorKind::TooDeep { .. }) => {
-                format!("{p}; the deepest operand is here")
-            }
-            other => other.to_string(),
-        };
-        InfixError { position, message }
+        InfixError { position: positions.get(term).copied().unwrap_or(0), message: e.to_string() }
     })
 }
 
-fn flatten(node: Node, out: &mut Vec<Term>, positions: &mut Vec<(Term, usize)>) {
+/// Appends the prefix terms of `node` to `out`, and the character position of each to
+/// `positions`.
+fn flatten(node: Node, out: &mut Vec<Term>, positions: &mut Vec<usize>) {
     match node {
         Node::Leaf(term, at) => {
             out.push(term);
-            positions.push((term, at));
+            positions.push(at);
         }
         Node::Apply(op, args, at) => {
             out.push(Term::Op(op));
-            positions.push((Term::Op(op), at));
+            positions.push(at);
             for arg in args {
                 flatten(arg, out, positions);
             }
         }
     }
-}
-
-/// The index of the operand at which the evaluation stack is deepest: the runtime evaluates
-/// prefix terms from the last, pushing each operand and replacing an op's operands by its value.
-fn deepest_leaf(terms: &[Term]) -> usize {
-    let (mut depth, mut deepest, mut at) = (0usize, 0usize, 0usize);
-    for (k, term) in terms.iter().enumerate().rev() {
-        match term {
-            Term::Op(op) => depth = depth + 1 - usize::from(op.arity()),
-            _ => {
-                depth += 1;
-                if depth > deepest {
-                    (deepest, at) = (depth, k);
-                }
-            }
-        }
-    }
-    at
 }
 
 struct Parser<'c> {
@@ -349,13 +317,30 @@ impl Parser<'_> {
     }
 }
 
-/// A number or name from the text as an error message shows it: cut after 40 characters, so
-/// that a 400-digit literal does not become a 400-character message.
-fn shown(text: &str) -> String {
-    match text.char_indices().nth(40) {
-        Some((cut, _)) => format!("{}... ({} characters)", &text[..cut], text.chars().count()),
-        None => text.to_string(),
+/// How many characters of user text an error line quotes ([`excerpt`]).
+pub const EXCERPT_CHARS: usize = 80;
+
+/// User-given text for an error message, quoted, cut after `limit` characters so that a long
+/// expression does not flood the terminal.
+///
+/// ```
+/// use dsp_codegen::infix::excerpt;
+/// assert_eq!(excerpt("s1 + s2", 20), "\"s1 + s2\"");
+/// assert_eq!(excerpt("s1 + s2 + s3", 4), "\"s1 +\"... (8 more characters)");
+/// ```
+pub fn excerpt(text: &str, limit: usize) -> String {
+    let mut chars = text.chars();
+    let head: String = chars.by_ref().take(limit).collect();
+    match chars.count() {
+        0 => format!("{head:?}"),
+        rest => format!("{head:?}... ({rest} more characters)"),
     }
+}
+
+/// A number or name from the text as an error message shows it: as it is when short, else an
+/// [`excerpt`] of 40 characters, so that a 400-digit literal does not fill the message.
+fn shown(text: &str) -> String {
+    if text.chars().nth(40).is_some() { excerpt(text, 40) } else { text.to_string() }
 }
 
 /// Writes `expr` as infix text that [`parse`] reads back as the same expression.

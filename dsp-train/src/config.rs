@@ -9,6 +9,7 @@
 
 use std::collections::BTreeMap;
 
+use dsp_codegen::infix::{EXCERPT_CHARS, excerpt};
 use dsp_codegen::{Expr, Term};
 use dsp_envs::EnvSpec;
 use dsp_runtime::Op;
@@ -245,9 +246,9 @@ impl SearchConfig {
                 .collect::<Result<_, _>>()?;
         }
         for fix in &flags.fix {
-            let (dim, value) = fix
-                .split_once('=')
-                .ok_or_else(|| bad("--fix", format!("{}: expected DIM=EXPR|anchor|zero", excerpt(fix))))?;
+            let (dim, value) = fix.split_once('=').ok_or_else(|| {
+                bad("--fix", format!("{}: expected DIM=EXPR|anchor|zero", excerpt(fix, EXCERPT_CHARS)))
+            })?;
             let dim: usize =
                 dim.trim().parse().map_err(|_| bad("--fix", format!("{dim:?} is not a dimension number")))?;
             config.anchoring.fixed.insert(dim, value.trim().to_string());
@@ -570,18 +571,13 @@ pub struct Overrides {
     pub restarts: Option<usize>,
     /// `--no-constant-optimization`: turns [`ConstantOptimization::enabled`] off.
     pub no_constant_optimization: bool,
-    /// `builtin`, `none`, or the name of the anchor file in the search directory.
+    /// `builtin`, `none`, or the path of a `dsp-anchor-mlp/1` file (the command line copies it
+    /// into the search directory and names the copy here).
     pub anchor: Option<String>,
     /// Dimensions in search order, `2,1,3`.
     pub order: Option<String>,
     /// Dimensions fixed beforehand, each `DIM=EXPR|anchor|zero`.
     pub fix: Vec<String>,
-}
-
-/// The start of user text, for a message.
-fn excerpt(text: &str) -> String {
-    let head: String = text.chars().take(60).collect();
-    if head.len() < text.len() { format!("{head:?}...") } else { format!("{head:?}") }
 }
 
 /// Why ops and constants are not a library.

@@ -110,8 +110,13 @@ fn load_policy(
         .iter()
         .enumerate()
         .map(|(i, text)| {
-            dsp_codegen::infix::parse(text, spec.observation_size)
-                .map_err(|e| format!("--expr {} {}: {e}", i + 1, dsp_cli::excerpt(text, dsp_cli::EXCERPT_CHARS)))
+            dsp_codegen::infix::parse(text, spec.observation_size).map_err(|e| {
+                format!(
+                    "--expr {} {}: {e}",
+                    i + 1,
+                    dsp_codegen::infix::excerpt(text, dsp_codegen::infix::EXCERPT_CHARS)
+                )
+            })
         })
         .collect::<Result<Vec<Expr>, String>>()?;
     let policy =

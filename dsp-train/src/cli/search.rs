@@ -105,34 +105,31 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         )),
         None => None,
     };
-    let mut anchor_file = None;
-    let anchor = match args.anchor.as_deref() {
-        None => None,
-        Some(choice @ ("builtin" | "none")) => Some(choice.to_string()),
-        Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| format!("--anchor {path}: {e}"))?;
-            MlpAnchor::from_json(&text).map_err(|e| format!("--anchor {path}: {e}"))?;
-            anchor_file = Some(text);
-            Some(files::ANCHOR_FILE.to_string())
-        }
-    };
     let flags = Overrides {
         seed: args.seed,
         budget: args.budget,
         restarts: args.restarts,
         no_constant_optimization: args.no_constant_optimization,
-        anchor,
+        anchor: args.anchor.clone(),
         order: args.order.clone(),
         fix: args.fix.clone(),
     };
     let mut config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
-    // An anchor file the config file names is read like --anchor's (relative to the config
-    // file) and copied into the run directory, so that a resume finds the same network there.
-    if anchor_file.is_none() && !matches!(config.anchoring.anchor.as_str(), "builtin" | "none") {
-        let base = args.config.as_deref().and_then(Path::parent).unwrap_or(Path::new(""));
+    // An anchor file, from --anchor (relative to the working directory) or named by the config
+    // file (relative to it), is copied into the run directory, so that a resume finds the same
+    // network there.
+    let mut anchor_file = None;
+    if !matches!(config.anchoring.anchor.as_str(), "builtin" | "none") {
+        let (origin, base) = match (&args.anchor, &args.config) {
+            (Some(_), _) => ("--anchor", Path::new("")),
+            (None, config_file) => {
+                ("anchoring.anchor", config_file.as_deref().and_then(Path::parent).unwrap_or(Path::new("")))
+            }
+        };
         let path = base.join(&config.anchoring.anchor);
-        let text = std::fs::read_to_string(&path).map_err(|e| format!("anchoring.anchor {}: {e}", path.display()))?;
-        MlpAnchor::from_json(&text).map_err(|e| format!("anchoring.anchor {}: {e}", path.display()))?;
+        let fail = |e: &dyn std::fmt::Display| format!("{origin} {}: {e}", path.display());
+        let text = std::fs::read_to_string(&path).map_err(|e| fail(&e))?;
+        MlpAnchor::from_json(&text).map_err(|e| fail(&e))?;
         anchor_file = Some(text);
         config.anchoring.anchor = files::ANCHOR_FILE.to_string();
     }
