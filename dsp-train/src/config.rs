@@ -54,6 +54,10 @@ pub struct SearchConfig {
     pub constant_optimization: ConstantOptimization,
     /// The held-out evaluation of the final policy.
     pub evaluation: EvaluationConfig,
+    /// The finalists re-scored on validation episodes, and the rule that picks among them.
+    pub validation: ValidationConfig,
+    /// A restart that cannot improve stops before its budget is spent.
+    pub early_stop: EarlyStop,
     /// Expressions kept in the hall of fame.
     pub hall_of_fame: usize,
     /// Iterations between checkpoints.
@@ -80,13 +84,106 @@ pub struct ConstantOptimization {
     pub enabled: bool,
     /// Episodes per objective evaluation, on seeds `train_seed + i`.
     pub episodes: usize,
-    /// Objective evaluations CMA-ES may spend.
+    /// Objective evaluations CMA-ES may spend. The optimized constants are kept only if they
+    /// also do better on the validation episodes ([`ValidationConfig`]).
     pub evaluations: usize,
-    /// The optimized constants must also do better on these episodes, seeds
-    /// `validation_seed + i`, disjoint from training and evaluation.
-    pub validation_episodes: usize,
-    /// The first validation seed (see `validation_episodes`).
-    pub validation_seed: u64,
+}
+
+/// Validation: the search's finalists (every restart's hall of fame and the complexity front,
+/// then the constant-optimized candidate) scored on episodes that neither training nor the
+/// held-out evaluation uses, and the one kept chosen on those scores. The reference code
+/// selects on the training reward instead (docs/training.md, "Selection").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidationConfig {
+    /// Validation episodes per finalist, on seeds `first_seed + i`.
+    pub episodes: usize,
+    /// The first validation seed, disjoint from the training and evaluation seeds.
+    pub first_seed: u64,
+    /// The rule that picks the result among the validated finalists.
+    pub select: Selection,
+}
+
+/// How a search's result is chosen among its validated finalists.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Selection {
+    /// The best validation mean (ties: the lower complexity): `best`.
+    Best,
+    /// The best training reward, as the reference code selects (ties: the shorter, then the
+    /// earlier restart); validation only decides on the optimized constants: `train`.
+    Train,
+    /// The front member of the lowest complexity whose validation mean is within this many
+    /// percent of the reward range (the environment's reward scale) of the best finalist's:
+    /// `simplest-within=PCT`.
+    SimplestWithin(f64),
+}
+
+impl std::fmt::Display for Selection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Selection::Best => write!(f, "best"),
+            Selection::Train => write!(f, "train"),
+            Selection::SimplestWithin(pct) => write!(f, "simplest-within={pct}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Selection {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Selection, String> {
+        let text = text.trim();
+        match text {
+            "best" => return Ok(Selection::Best),
+            "train" => return Ok(Selection::Train),
+            _ => {}
+        }
+        let expected = || {
+            format!(
+                "{}: expected `best`, `train` or `simplest-within=PCT` (PCT a percentage from 0 to 100)",
+                excerpt(text, EXCERPT_CHARS)
+            )
+        };
+        let pct = text.strip_prefix("simplest-within=").ok_or_else(expected)?;
+        let pct: f64 = pct.trim().trim_end_matches('%').parse().map_err(|_| expected())?;
+        if !(0.0..=100.0).contains(&pct) {
+            return Err(expected());
+        }
+        Ok(Selection::SimplestWithin(pct))
+    }
+}
+
+impl Serialize for Selection {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Selection {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Selection, D::Error> {
+        let text = String::deserialize(deserializer)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// Stopping a restart that cannot improve: once its best training reward equals the most any
+/// expression can score on the training episodes (the environment's bound on the return, such
+/// as CartPole's 1000), it goes on only until its front has not changed for `patience`
+/// iterations, so that shorter expressions reaching the bound, and the front's simpler
+/// members, still have a chance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EarlyStop {
+    /// Whether a restart may stop early at all.
+    pub enabled: bool,
+    /// Iterations without a change to the restart's front after which a solved restart stops.
+    pub patience: usize,
+}
+
+impl Default for EarlyStop {
+    fn default() -> Self {
+        EarlyStop { enabled: true, patience: 20 }
+    }
 }
 
 /// The held-out evaluation of the final policy.
@@ -135,6 +232,8 @@ impl Default for SearchConfig {
             scale_rewards: true,
             constant_optimization: ConstantOptimization::default(),
             evaluation: EvaluationConfig::default(),
+            validation: ValidationConfig::default(),
+            early_stop: EarlyStop::default(),
             hall_of_fame: 20,
             checkpoint_every: 25,
             anchoring: AnchoringConfig::default(),
@@ -157,9 +256,13 @@ impl Default for ConstantOptimization {
             enabled: true,
             episodes: 50,
             evaluations: 1500,
-            validation_episodes: 100,
-            validation_seed: 2_000_000,
         }
+    }
+}
+
+impl Default for ValidationConfig {
+    fn default() -> Self {
+        ValidationConfig { episodes: 1000, first_seed: 2_000_000, select: Selection::Best }
     }
 }
 
@@ -211,6 +314,18 @@ impl SearchConfig {
             c.constant_optimization.episodes = 20;
             c.constant_optimization.evaluations = 400;
         }
+        // Validation episodes per finalist, chosen so that validating a round's finalists
+        // (up to 20 per restart and the front) takes a few percent of the round's time at
+        // these budgets (docs/training.md, "Selection").
+        if env_id.contains("LunarLander") {
+            c.validation.episodes = 300;
+        }
+        if env_id.contains("BipedalWalker") || env_id.contains("Hopper") {
+            c.validation.episodes = 100;
+        }
+        if env_id.contains("Swingup") || env_id.contains("DoublePendulum") {
+            c.validation.episodes = 200;
+        }
         c
     }
 
@@ -233,6 +348,9 @@ impl SearchConfig {
         }
         if flags.no_constant_optimization {
             config.constant_optimization.enabled = false;
+        }
+        if let Some(select) = flags.select {
+            config.validation.select = select;
         }
         if let Some(anchor) = &flags.anchor {
             config.anchoring.anchor = anchor.clone();
@@ -279,7 +397,7 @@ impl SearchConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         // Counts come from files and flags; beyond these limits a search would not end in any
         // reasonable time, and its buffers would exhaust memory before it started.
-        let limits: [(&str, usize, usize, usize); 10] = [
+        let limits: [(&str, usize, usize, usize); 11] = [
             ("restarts", self.restarts, 1, LIMITS.restarts),
             ("batch_size", self.batch_size, 2, LIMITS.batch_size),
             ("budget", self.budget, 1, LIMITS.budget),
@@ -287,12 +405,8 @@ impl SearchConfig {
             ("evaluation.episodes", self.evaluation.episodes, 1, LIMITS.episodes),
             ("constant_optimization.episodes", self.constant_optimization.episodes, 0, LIMITS.episodes),
             ("constant_optimization.evaluations", self.constant_optimization.evaluations, 0, LIMITS.evaluations),
-            (
-                "constant_optimization.validation_episodes",
-                self.constant_optimization.validation_episodes,
-                0,
-                LIMITS.episodes,
-            ),
+            ("validation.episodes", self.validation.episodes, 1, LIMITS.episodes),
+            ("early_stop.patience", self.early_stop.patience, 0, LIMITS.budget),
             ("hall_of_fame", self.hall_of_fame, 1, LIMITS.hall_of_fame),
             ("checkpoint_every", self.checkpoint_every, 1, usize::MAX),
         ];
@@ -333,23 +447,14 @@ impl SearchConfig {
         if train.start < eval.end && eval.start < train.end {
             return Err(bad("train_seed", format!("training seeds {train:?} overlap the evaluation seeds {eval:?}")));
         }
-        let co = &self.constant_optimization;
-        if co.enabled {
-            let validation =
-                seed_range("constant_optimization.validation_seed", co.validation_seed, co.validation_episodes)?;
-            if validation.start < eval.end && eval.start < validation.end
-                || validation.start < train.end && train.start < validation.end
-            {
-                return Err(bad(
-                    "constant_optimization.validation_seed",
-                    format!(
-                        "validation seeds {validation:?} overlap the training {train:?} or evaluation seeds {eval:?}"
-                    ),
-                ));
-            }
-            if co.validation_episodes == 0 {
-                return Err(bad("constant_optimization.validation_episodes", "must be at least 1"));
-            }
+        let validation = seed_range("validation.first_seed", self.validation.first_seed, self.validation.episodes)?;
+        if validation.start < eval.end && eval.start < validation.end
+            || validation.start < train.end && train.start < validation.end
+        {
+            return Err(bad(
+                "validation.first_seed",
+                format!("validation seeds {validation:?} overlap the training {train:?} or evaluation seeds {eval:?}"),
+            ));
         }
         let p = &self.prior;
         if p.min_length == 0 || p.min_length > p.max_length {
@@ -578,6 +683,8 @@ pub struct Overrides {
     pub order: Option<String>,
     /// Dimensions fixed beforehand, each `DIM=EXPR|anchor|zero`.
     pub fix: Vec<String>,
+    /// `--select`: replaces [`ValidationConfig::select`].
+    pub select: Option<Selection>,
 }
 
 /// Why ops and constants are not a library.

@@ -130,24 +130,48 @@ pub fn evaluate_hybrid(
     first_seed: u64,
     episodes: usize,
 ) -> Result<ReturnStats, EvalError> {
-    let env = check_sizes(hybrid.observation_size, hybrid.sources.len(), registration)?;
-    let spec = env.spec();
-    if let Some(anchor) = &hybrid.anchor {
-        anchor.check_fits(spec)?;
+    let mut stats = evaluate_hybrids(std::slice::from_ref(hybrid), registration, first_seed, episodes)?;
+    Ok(stats.remove(0))
+}
+
+/// [`evaluate_hybrid`] of several hybrids on the same seeds, all their episodes spread over the
+/// threads at once (so that a few hybrids on few seeds still use every core); the statistics
+/// in the order of `hybrids`.
+pub fn evaluate_hybrids(
+    hybrids: &[Hybrid],
+    registration: &Registration,
+    first_seed: u64,
+    episodes: usize,
+) -> Result<Vec<ReturnStats>, EvalError> {
+    let mut assemblies = Vec::with_capacity(hybrids.len());
+    for hybrid in hybrids {
+        let env = check_sizes(hybrid.observation_size, hybrid.sources.len(), registration)?;
+        if let Some(anchor) = &hybrid.anchor {
+            anchor.check_fits(env.spec())?;
+        }
+        let assembly = Assembly::new(hybrid, &[], None);
+        let bytes = assembly.bytecode(None);
+        assemblies.push((assembly, bytes));
     }
-    let assembly = Assembly::new(hybrid, &[], None);
-    let bytes = assembly.bytecode(None);
     let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
-    let returns: Vec<f64> = seeds
-        .par_chunks(16)
-        .flat_map_iter(|chunk| {
+    // Tasks of up to 16 seeds of one hybrid, each with its own environment; results in order.
+    let tasks: Vec<(usize, &[u64])> = (0..hybrids.len()).flat_map(|h| seeds.chunks(16).map(move |c| (h, c))).collect();
+    let returns: Vec<(usize, Vec<f64>)> = tasks
+        .par_iter()
+        .map(|&(h, chunk)| {
             let mut env: Box<dyn Env> = registration.make().unwrap_or_else(|| panic!("checked above"));
+            let (assembly, bytes) = &assemblies[h];
             let mut actor = assembly.actor(bytes.as_deref());
-            chunk
+            let returns = chunk
                 .iter()
                 .map(|&seed| run_episode(env.as_mut(), &mut actor, seed, |_, _, _, _, _| {}).total_reward)
-                .collect::<Vec<_>>()
+                .collect();
+            (h, returns)
         })
         .collect();
-    Ok(ReturnStats::of(&returns))
+    let mut per_hybrid: Vec<Vec<f64>> = vec![Vec::with_capacity(episodes); hybrids.len()];
+    for (h, r) in returns {
+        per_hybrid[h].extend(r);
+    }
+    Ok(per_hybrid.iter().map(|r| ReturnStats::of(r)).collect())
 }

@@ -36,6 +36,9 @@ enum Command {
     /// Local stability of the closed loop at the equilibrium: eigenvalues with and without the
     /// policy, and a phase portrait.
     Stability(cli::stability::StabilityArgs),
+    /// A search's complexity front: the best expression at each complexity, on validation
+    /// episodes; `--pick K -o FILE` writes one as a policy.json.
+    Front(cli::front::FrontArgs),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
         Command::Envs => cli::envs::run(),
         Command::Bench(a) => cli::bench::run(a),
         Command::Stability(a) => cli::stability::run(a),
+        Command::Front(a) => cli::front::run(a),
     };
     match result {
         Ok(cli::Outcome::Done) => ExitCode::SUCCESS,

@@ -10,6 +10,8 @@ pub enum Style {
     Solid,
     /// A lighter, thinner line (e.g. the quantile under the best-so-far).
     Faint,
+    /// A square at each point, no line (e.g. the chosen member of a front).
+    Points,
 }
 
 /// One line of the chart.
@@ -48,6 +50,15 @@ impl Canvas {
         if x >= 0 && y >= 0 && (x as usize) < WIDTH && (y as usize) < HEIGHT {
             let i = (y as usize * WIDTH + x as usize) * 3;
             self.pixels[i..i + 3].copy_from_slice(&color);
+        }
+    }
+
+    /// A filled 9x9 square centred on `(x, y)`.
+    fn square(&mut self, (x, y): (i64, i64), color: [u8; 3]) {
+        for dy in -4..=4 {
+            for dx in -4..=4 {
+                self.set(x + dx, y + dy, color);
+            }
         }
     }
 
@@ -201,15 +212,22 @@ pub fn line_chart(x_label: &str, y_label: &str, series: &[Series]) -> Vec<u8> {
     for (k, s) in series.iter().enumerate() {
         let base = PALETTE[s.restart % PALETTE.len()];
         let color = match s.style {
-            Style::Solid => base,
+            Style::Solid | Style::Points => base,
             Style::Faint => base.map(|c| (c as u16 + 2 * 255).div_euclid(3) as u8),
         };
-        for w in s.points.windows(2) {
-            canvas.line((px(w[0].0), py(w[0].1)), (px(w[1].0), py(w[1].1)), color, s.style == Style::Solid);
-        }
         let ly = TOP as i64 + 10 + k as i64 * 22;
         let lx = (WIDTH - RIGHT) as i64 + 14;
-        canvas.line((lx, ly + 7), (lx + 24, ly + 7), color, s.style == Style::Solid);
+        if s.style == Style::Points {
+            for &(x, y) in &s.points {
+                canvas.square((px(x), py(y)), color);
+            }
+            canvas.square((lx + 12, ly + 7), color);
+        } else {
+            for w in s.points.windows(2) {
+                canvas.line((px(w[0].0), py(w[0].1)), (px(w[1].0), py(w[1].1)), color, s.style == Style::Solid);
+            }
+            canvas.line((lx, ly + 7), (lx + 24, ly + 7), color, s.style == Style::Solid);
+        }
         canvas.text(lx + 32, ly, &s.label, axis);
     }
     canvas.png()

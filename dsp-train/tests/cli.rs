@@ -18,7 +18,7 @@ fn stdout(o: &Output) -> String {
 
 /// A search small enough for a test: two iterations, few evaluation episodes.
 const TINY: &str = r#"{"budget": 400, "restarts": 2, "evaluation": {"episodes": 20},
-    "constant_optimization": {"episodes": 5, "evaluations": 40}}"#;
+    "validation": {"episodes": 20}, "constant_optimization": {"episodes": 5, "evaluations": 40}}"#;
 
 fn tiny_config(dir: &Path) -> PathBuf {
     let path = dir.join("tiny.json");
@@ -54,7 +54,17 @@ fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {
     let out = search(dir.path(), "run", &[]);
     assert!(out.status.success(), "{}", stderr(&out));
     let run = dir.path().join("run");
-    for file in ["policy.json", "config.json", "log.csv", "hall_of_fame.csv", "training.png", "checkpoint.bin"] {
+    for file in [
+        "policy.json",
+        "config.json",
+        "log.csv",
+        "hall_of_fame.csv",
+        "training.png",
+        "checkpoint.bin",
+        "front.json",
+        "front.csv",
+        "front.png",
+    ] {
         assert!(run.join(file).exists(), "{file} missing");
     }
     assert!(std::fs::read(run.join("training.png")).unwrap().starts_with(b"\x89PNG"));
@@ -302,7 +312,7 @@ fn a_two_action_search_records_its_rounds_and_resumes_after_one() {
     std::fs::write(
         &config,
         r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 5},
-            "constant_optimization": {"episodes": 2, "evaluations": 10, "validation_episodes": 2}}"#,
+            "validation": {"episodes": 2}, "constant_optimization": {"episodes": 2, "evaluations": 10}}"#,
     )
     .unwrap();
     let run = |out: &Path| {
@@ -329,7 +339,28 @@ fn a_two_action_search_records_its_rounds_and_resumes_after_one() {
     for round in ["round-1-a1", "round-2-a2"] {
         assert!(whole.join(round).join("checkpoint.bin").exists(), "{round}");
         assert!(whole.join(round).join("hall_of_fame.csv").exists(), "{round}");
+        assert!(whole.join(round).join("front.json").exists(), "{round}");
     }
+    assert_eq!(rounds[1]["validation"]["episodes"], 2, "{rounds}");
+    // Any member of round 1's front, completed by the finished policy's second dimension.
+    let picked = dir.path().join("picked.json");
+    let pick = dsp_train(&[
+        "front",
+        whole.to_str().unwrap(),
+        "--round",
+        "1",
+        "--pick",
+        "1",
+        "-o",
+        picked.to_str().unwrap(),
+    ]);
+    assert!(pick.status.success(), "{}", stderr(&pick));
+    assert_eq!(
+        dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(&picked).unwrap()).unwrap().actions.len(),
+        2
+    );
+    let ambiguous = dsp_train(&["front", whole.to_str().unwrap(), "--pick", "1", "-o", picked.to_str().unwrap()]);
+    assert!(!ambiguous.status.success() && stderr(&ambiguous).contains("--round"), "{}", stderr(&ambiguous));
     let policy =
         dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(whole.join("policy.json")).unwrap()).unwrap();
     assert_eq!(policy.actions.len(), 2);
@@ -698,4 +729,77 @@ fn a_changed_anchor_is_refused_on_resume_and_a_config_anchor_is_copied() {
     let resumed = dsp_train(&["search", "--resume", run.to_str().unwrap(), "--budget", "400"]);
     assert_eq!(resumed.status.code(), Some(1), "{}", stderr(&resumed));
     assert!(stderr(&resumed).contains("the configuration or the anchor network changed"), "{}", stderr(&resumed));
+}
+
+/// The front: a table with the chosen row marked, and every row a policy that dsp-codegen
+/// compiles and whose validation figure `eval` reproduces bit for bit.
+#[test]
+fn every_front_row_becomes_a_policy_that_scores_as_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = search(dir.path(), "run", &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let run = dir.path().join("run");
+    let table = dsp_train(&["front", run.to_str().unwrap(), "--all"]);
+    assert!(table.status.success(), "{}", stderr(&table));
+    assert!(stdout(&table).contains("* = chosen"), "{}", stdout(&table));
+    let front: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("front.json")).unwrap()).unwrap();
+    let rows = front["rows"].as_array().unwrap();
+    assert!(rows.iter().filter(|r| r["kind"] == "front").count() >= 2, "{front}");
+    assert_eq!(rows.iter().filter(|r| r["chosen"] == true).count(), 1, "{front}");
+    assert!(std::fs::read(run.join("front.png")).unwrap().starts_with(b"\x89PNG"));
+    let episodes = front["validation_episodes"].as_u64().unwrap().to_string();
+    let first_seed = front["validation_first_seed"].as_u64().unwrap().to_string();
+    for (i, row) in rows.iter().enumerate() {
+        let k = (i + 1).to_string();
+        let picked = dir.path().join(format!("pick-{k}.json"));
+        let pick = dsp_train(&["front", run.to_str().unwrap(), "--pick", &k, "-o", picked.to_str().unwrap()]);
+        assert!(pick.status.success(), "{}", stderr(&pick));
+        let policy = dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(&picked).unwrap()).unwrap();
+        assert_eq!(policy.formulas()[0], row["expression"].as_str().unwrap());
+        assert!(dsp_codegen::emit_c(&policy, &dsp_codegen::COptions::default()).is_ok());
+        let eval = dsp_train(&[
+            "eval",
+            picked.to_str().unwrap(),
+            "--episodes",
+            &episodes,
+            "--first-seed",
+            &first_seed,
+            "--json",
+        ]);
+        assert!(eval.status.success(), "{}", stderr(&eval));
+        let stats: serde_json::Value = serde_json::from_str(stdout(&eval).trim()).unwrap();
+        assert_eq!(stats["mean"].as_f64().unwrap().to_bits(), row["validation"].as_f64().unwrap().to_bits(), "row {k}");
+    }
+    let beyond = (rows.len() + 1).to_string();
+    for k in ["0", beyond.as_str()] {
+        let bad = dsp_train(&["front", run.to_str().unwrap(), "--pick", k, "-o", "/dev/null"]);
+        assert!(!bad.status.success() && stderr(&bad).contains("has rows 1 to"), "{}", stderr(&bad));
+    }
+}
+
+/// `--select simplest-within=100` takes the front's simplest member; an unknown rule is a
+/// usage error; a resumed search keeps its rule.
+#[test]
+fn the_selection_rule_picks_from_the_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = search(dir.path(), "simple", &["--select", "simplest-within=100", "--no-constant-optimization"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let run = dir.path().join("simple");
+    let front: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("front.json")).unwrap()).unwrap();
+    let rows = front["rows"].as_array().unwrap();
+    let simplest = rows.iter().filter(|r| r["kind"] == "front").min_by_key(|r| r["complexity"].as_u64()).unwrap();
+    assert_eq!(simplest["chosen"], true, "{front}");
+    let policy =
+        dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(run.join("policy.json")).unwrap()).unwrap();
+    assert_eq!(policy.formulas()[0], simplest["expression"].as_str().unwrap());
+    let validation = &policy.provenance.unwrap().extra["validation"];
+    assert_eq!(validation["select"], "simplest-within=100");
+
+    let bad = search(dir.path(), "bad", &["--select", "shortest"]);
+    assert_eq!(bad.status.code(), Some(2), "{}", stderr(&bad));
+    assert!(stderr(&bad).contains("simplest-within=PCT"), "{}", stderr(&bad));
+    let changed = dsp_train(&["search", "--resume", run.to_str().unwrap(), "--select", "best"]);
+    assert!(!changed.status.success() && stderr(&changed).contains("keeps its configuration"), "{}", stderr(&changed));
 }

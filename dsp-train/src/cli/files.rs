@@ -10,6 +10,8 @@
 //!   - `log.csv`: one row per iteration and restart;
 //!   - `hall_of_fame.csv`: the best expressions of each restart;
 //!   - `training.png`: the training curves;
+//!   - `front.json`, `front.csv`, `front.png`: the round's front and finalists on the
+//!     validation episodes (`dsp-train front` reads `front.json`);
 //! - `policy.json`: the result (written by the caller).
 //!
 //! A checkpoint is bound to its configuration: both carry the configuration's fingerprint, and
@@ -21,12 +23,14 @@ use dsp_train::config::SearchConfig;
 use dsp_train::search::anchoring::RoundRecord;
 use dsp_train::search::library::Library;
 use dsp_train::search::run::RunState;
+use dsp_train::search::validation::{FRONT_FORMAT, FrontFile, FrontRow};
 use serde::{Deserialize, Serialize};
 
-const CHECKPOINT_FORMAT: &str = "dsp-checkpoint/2";
+const CHECKPOINT_FORMAT: &str = "dsp-checkpoint/3";
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 pub const ANCHOR_FILE: &str = "anchor.json";
 pub const ROUNDS_FILE: &str = "rounds.json";
+pub const FRONT_FILE: &str = "front.json";
 /// The best so far of an interrupted search that resumed a finished one: the finished
 /// `policy.json` is not overwritten.
 pub const INTERRUPTED_POLICY_FILE: &str = "policy-interrupted.json";
@@ -70,7 +74,7 @@ pub fn write_text(path: &Path, text: &str) -> Result<(), String> {
 /// The files and directories a search writes into its directory; `--force` removes these and
 /// nothing else.
 fn is_run_entry(name: &str) -> bool {
-    const FILES: [&str; 9] = [
+    const FILES: [&str; 12] = [
         "config.json",
         ANCHOR_FILE,
         ROUNDS_FILE,
@@ -78,6 +82,9 @@ fn is_run_entry(name: &str) -> bool {
         "log.csv",
         "hall_of_fame.csv",
         "training.png",
+        FRONT_FILE,
+        "front.csv",
+        "front.png",
         "policy.json",
         INTERRUPTED_POLICY_FILE,
     ];
@@ -309,4 +316,60 @@ pub fn write_records(dir: &Path, states: &[RunState], library: &Library, plot: b
         .collect();
     let png = dsp_train::plot::line_chart("expressions", "reward", &series);
     write_bytes(&dir.join("training.png"), &png)
+}
+
+/// `front.json`, `front.csv` and `front.png` of a round, in its directory.
+pub fn write_front(dir: &Path, front: &FrontFile) -> Result<(), String> {
+    let json = serde_json::to_string_pretty(front).map_err(|e| e.to_string())?;
+    write_text(&dir.join(FRONT_FILE), &format!("{json}\n"))?;
+    let mut csv = String::from("kind,complexity,ops,train_reward,validation,chosen,expression\n");
+    for r in &front.rows {
+        csv.push_str(&format!(
+            "{},{},{},{:?},{:?},{},{}\n",
+            r.kind,
+            r.complexity,
+            r.ops,
+            r.train_reward,
+            r.validation,
+            r.chosen,
+            csv_field(&r.expression)
+        ));
+    }
+    write_text(&dir.join("front.csv"), &csv)?;
+    let point = |r: &FrontRow| (r.complexity as f64, r.validation);
+    let mut series = vec![dsp_train::plot::Series {
+        label: "front".into(),
+        points: front.rows.iter().filter(|r| r.kind == "front" && r.validation.is_finite()).map(point).collect(),
+        restart: 0,
+        style: dsp_train::plot::Style::Solid,
+    }];
+    let others: Vec<(f64, f64)> =
+        front.rows.iter().filter(|r| r.kind != "front" && !r.chosen && r.validation.is_finite()).map(point).collect();
+    if !others.is_empty() {
+        series.push(dsp_train::plot::Series {
+            label: "other finalists".into(),
+            points: others,
+            restart: 2,
+            style: dsp_train::plot::Style::Points,
+        });
+    }
+    series.push(dsp_train::plot::Series {
+        label: "chosen".into(),
+        points: front.rows.iter().filter(|r| r.chosen && r.validation.is_finite()).map(point).collect(),
+        restart: 1,
+        style: dsp_train::plot::Style::Points,
+    });
+    let png = dsp_train::plot::line_chart("complexity (tokens after simplification)", "validation reward", &series);
+    write_bytes(&dir.join("front.png"), &png)
+}
+
+/// A round directory's `front.json`.
+pub fn read_front(dir: &Path) -> Result<FrontFile, String> {
+    let path = dir.join(FRONT_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let front: FrontFile = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    if front.format != FRONT_FORMAT {
+        return Err(format!("{}: format {:?}, expected {FRONT_FORMAT:?}", path.display(), front.format));
+    }
+    Ok(front)
 }

@@ -22,6 +22,7 @@ pub mod bench;
 pub mod envs;
 pub mod eval;
 pub mod files;
+pub mod front;
 pub mod progress;
 pub mod search;
 pub mod signals;

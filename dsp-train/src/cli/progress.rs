@@ -55,7 +55,11 @@ impl RunProgress {
         library: &Library,
         label: String,
     ) -> RunProgress {
-        let total: usize = states.iter().map(|s| config.iterations() - s.iteration.min(config.iterations())).sum();
+        let total: usize = states
+            .iter()
+            .filter(|s| !s.stopped_early)
+            .map(|s| config.iterations() - s.iteration.min(config.iterations()))
+            .sum();
         let terminal = std::io::stderr().is_terminal();
         let bar = if terminal { ProgressBar::new(total as u64) } else { ProgressBar::hidden() };
         bar.set_style(
@@ -103,6 +107,22 @@ impl Observer for RunProgress {
     fn iteration(&self, state: &RunState, _library: &Library) {
         self.bar.inc(1);
         self.expressions.fetch_add(1, Ordering::Relaxed);
+        if state.stopped_early {
+            let left = self.iterations.saturating_sub(state.iteration) as u64;
+            if let Some(length) = self.bar.length() {
+                self.bar.set_length(length.saturating_sub(left));
+            }
+            let best = state.best().map_or(f64::NAN, |b| b.reward);
+            self.bar.suspend(|| {
+                tell!(
+                    "{}restart {} stopped early after {} iterations: its best {best:.3} is the most the training episodes allow, and its front has not changed for {} iterations",
+                    self.label,
+                    state.restart,
+                    state.iteration,
+                    state.iteration - state.front_changed
+                )
+            });
+        }
         if self.terminal {
             self.bar.set_message(format!(
                 "{:.0} expr/s  restart {}  {}",
@@ -181,7 +201,7 @@ impl StageProgress {
     }
 }
 
-fn describe(stage: Stage) -> String {
+pub fn describe(stage: Stage) -> String {
     match stage {
         Stage::HeldOut { episodes } => format!("held-out evaluation of the expression found: {episodes} episodes"),
         Stage::ConstantOptimization { evaluations, of } => {
@@ -190,6 +210,12 @@ fn describe(stage: Stage) -> String {
         Stage::Validation { episodes } => format!("the optimized constants on {episodes} validation episodes"),
         Stage::HeldOutOptimized { episodes } => {
             format!("held-out evaluation of the optimized policy: {episodes} episodes")
+        }
+        Stage::ValidatingFinalists { finalists, episodes } => {
+            format!("{finalists} finalists on {episodes} validation episodes each")
+        }
+        Stage::Readable { digits, episodes } => {
+            format!("the readable rewrite, constants to {digits} digits, on {episodes} validation episodes")
         }
     }
 }

@@ -10,12 +10,13 @@ use std::sync::Arc;
 
 use clap::Args;
 use dsp_train::anchor::MlpAnchor;
-use dsp_train::config::{Overrides, SearchConfig};
+use dsp_train::config::{Overrides, SearchConfig, Selection};
 use dsp_train::env;
 use dsp_train::search::anchoring::{self, Plan, RoundRecord};
 use dsp_train::search::library::Library;
 use dsp_train::search::rounds::{Host, Outcome as SearchOutcome, Rounds, Stopped};
 use dsp_train::search::run::{Observer, RunState, Stage};
+use dsp_train::search::validation::FrontFile;
 use dsp_train::search::{RoundResult, Search, SearchError};
 
 use super::progress::{RunProgress, StageProgress};
@@ -56,6 +57,11 @@ pub struct SearchArgs {
     /// Skip constant optimization of the best expression.
     #[arg(long)]
     no_constant_optimization: bool,
+    /// How the result is chosen among the validated finalists: `best` (the highest validation
+    /// mean) or `simplest-within=PCT` (the simplest front member within PCT% of the reward
+    /// range of the best).
+    #[arg(long, value_parser = parse_selection)]
+    select: Option<Selection>,
     /// Multi-action: the anchor for the dimensions not yet symbolic: `builtin` (the shipped
     /// one for the environment), `none` (zeros), or a dsp-anchor-mlp/1 file.
     #[arg(long, conflicts_with = "resume")]
@@ -67,6 +73,10 @@ pub struct SearchArgs {
     /// (repeatable), e.g. `--fix "2=s1 - 0.5"`.
     #[arg(long, conflicts_with = "resume", allow_hyphen_values = true)]
     fix: Vec<String>,
+}
+
+fn parse_selection(text: &str) -> Result<Selection, String> {
+    text.parse()
 }
 
 fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
@@ -113,6 +123,7 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         anchor: args.anchor.clone(),
         order: args.order.clone(),
         fix: args.fix.clone(),
+        select: args.select,
     };
     let mut config = SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
     // An anchor file, from --anchor (relative to the working directory) or named by the config
@@ -163,6 +174,9 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
     }
     if let Some(restarts) = args.restarts {
         keep("--restarts", restarts.to_string(), config.restarts.to_string())?;
+    }
+    if let Some(select) = args.select {
+        keep("--select", select.to_string(), config.validation.select.to_string())?;
     }
     if args.no_constant_optimization && config.constant_optimization.enabled {
         return Err("--no-constant-optimization: a resumed search keeps its configuration (constant optimization on); start a new search to change it".into());
@@ -389,8 +403,10 @@ impl Observer for CliHost {
     }
 
     fn stage(&self, stage: Stage) {
-        if let Some(s) = &self.stages {
-            s.stage(stage);
+        match &self.stages {
+            Some(s) => s.stage(stage),
+            // A round's validation, before the final steps' display exists.
+            None => tell!("{}", super::progress::describe(stage)),
         }
     }
 }
@@ -451,6 +467,11 @@ impl Host for CliHost {
             );
         }
         files::write_rounds(&self.out, records).map_err(fail)
+    }
+
+    fn front(&mut self, k: usize, front: &FrontFile) -> Result<(), SearchError> {
+        let dir = files::round_dir(&self.out, k, front.dim - 1, self.rounds);
+        files::write_front(&dir, front).map_err(fail)
     }
 
     fn finishing(&mut self) {

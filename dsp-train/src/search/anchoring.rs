@@ -45,8 +45,47 @@ pub struct RoundRecord {
     pub policy: String,
     /// Held-out return of that hybrid.
     pub heldout: Evaluation,
+    /// How the expression was chosen among the round's finalists (absent in records written
+    /// before selection on validation episodes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation: Option<RoundValidation>,
     /// Wall time of the round in this process (a resumed round counts the last session).
     pub wall_seconds: f64,
+}
+
+/// The validation that chose a round's expression ([`super::validation`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoundValidation {
+    /// The rule, `best` or `simplest-within=PCT`.
+    pub select: String,
+    /// Validation episodes per finalist.
+    pub episodes: usize,
+    /// Finalists scored.
+    pub finalists: usize,
+    /// Of which on the round's Pareto front.
+    pub front_size: usize,
+    /// The chosen expression's validation mean (its hybrid's).
+    pub mean: f64,
+    /// The best validation mean among the finalists.
+    pub best: f64,
+    /// The chosen expression's complexity (tokens after simplification).
+    pub complexity: usize,
+}
+
+impl RoundValidation {
+    /// The summary of a round's validation.
+    pub fn of(v: &super::validation::Validated) -> RoundValidation {
+        RoundValidation {
+            select: v.rule.to_string(),
+            episodes: v.episodes,
+            finalists: v.finalists.len(),
+            front_size: v.front().count(),
+            mean: v.chosen().validation,
+            best: v.finalists[v.best].validation,
+            complexity: v.chosen().complexity,
+        }
+    }
 }
 
 /// Why round records do not fit a plan.
@@ -245,6 +284,7 @@ mod tests {
         assert_eq!(plan.rounds, [1, 0]);
         let expr = dsp_codegen::infix::parse("s1 - 0.25*s2", 2).unwrap();
         let record = RoundRecord {
+            validation: None,
             round: 1,
             dim: 2,
             expr: dsp_codegen::infix::print(&expr),

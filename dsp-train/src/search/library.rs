@@ -124,6 +124,12 @@ impl Library {
         Expr::new(terms, self.n_inputs).unwrap_or_else(|e| panic!("sampler produced an invalid expression: {e}"))
     }
 
+    /// Whether found expressions are simplified ([`super::simplify`]): the simplifier writes
+    /// `add`, `sub` and `mul`, so the library must have all three.
+    pub fn simplifies(&self) -> bool {
+        [Op::Add, Op::Sub, Op::Mul].iter().all(|op| self.tokens.contains(&LibraryToken::Op(*op)))
+    }
+
     /// Names for policy.json's `library` field: op names and constants.
     pub fn names(&self) -> Vec<String> {
         self.tokens.iter().filter(|t| !matches!(t, LibraryToken::Input(_))).map(|t| t.name()).collect()

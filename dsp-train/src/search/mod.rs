@@ -7,6 +7,7 @@
 
 pub mod anchoring;
 pub mod constants;
+pub mod front;
 pub mod generator;
 pub mod library;
 pub mod prior;
@@ -14,6 +15,7 @@ pub mod reward;
 pub mod rounds;
 pub mod run;
 pub mod simplify;
+pub mod validation;
 
 use rayon::prelude::*;
 
@@ -21,13 +23,14 @@ use dsp_codegen::{Evaluation, FloatType, PolicyFile, Provenance};
 
 use crate::config::SearchConfig;
 use crate::env::{self, EnvSpec, Registration};
-use crate::evaluate::{EvalError, evaluate, evaluate_hybrid};
+use crate::evaluate::{EvalError, evaluate, evaluate_hybrid, evaluate_hybrids};
 use crate::hybrid::{Hybrid, Source};
 use crate::rollout::ReturnStats;
 use library::Library;
 use prior::Prior;
 use reward::RewardFunction;
 use run::{Observer, RewardCache, RunState, Scored, Stage};
+use validation::Validated;
 
 /// Why a search cannot start or go on.
 #[derive(Debug, thiserror::Error)]
@@ -179,7 +182,7 @@ impl Search {
         let mut caches: Vec<RewardCache> = states.iter().map(|_| RewardCache::new()).collect();
         while !observer.should_stop() {
             let active: Vec<(&mut RunState, &mut RewardCache)> =
-                states.iter_mut().zip(caches.iter_mut()).filter(|(s, _)| s.iteration < c.iterations()).collect();
+                states.iter_mut().zip(caches.iter_mut()).filter(|(s, _)| !s.is_done(c)).collect();
             if active.is_empty() {
                 break;
             }
@@ -231,20 +234,99 @@ impl Search {
         Some(policy)
     }
 
-    /// The best expression of this round, and the held-out return of the hybrid it completes
-    /// (expressions found so far, the anchor for the rest).
-    pub fn round_result(&self, states: &[RunState]) -> Result<RoundResult, SearchError> {
-        let (restart, best) = self.best(states).ok_or(SearchError::NothingEvaluated)?;
-        let hybrid = self.hybrid(&best.tokens);
+    /// The round's finalists (the merged front's Pareto members and every hall of fame entry)
+    /// scored on the validation episodes, and the one the configured rule chooses
+    /// ([`validation`]).
+    pub fn validate(&self, states: &[RunState], observer: &dyn Observer) -> Result<Validated, SearchError> {
+        let complexity = |t: &[u8]| front::complexity(&self.library, t);
+        let finalists = validation::gather(states, &complexity);
+        let v = &self.config.validation;
+        observer.stage(Stage::ValidatingFinalists { finalists: finalists.len(), episodes: v.episodes });
+        let hybrids: Vec<Hybrid> = finalists.iter().map(|f| self.hybrid(&f.tokens)).collect();
+        let stats = evaluate_hybrids(&hybrids, &self.registration, v.first_seed, v.episodes)?;
+        let finalists = validation::with_scores(finalists, &stats);
+        let (lo, hi) = self.spec.reward_scale;
+        validation::choose(finalists, v.select, hi - lo, v.episodes).map_err(|_| SearchError::NothingEvaluated)
+    }
+
+    /// The front file of this round: its validated finalists, and for the last round of a
+    /// finished search the final policy's optimized and readable forms.
+    pub fn front_file(&self, round: usize, validated: &Validated, finished: Option<&Finished>) -> validation::FrontFile {
+        let row = |kind: &str, expr: &dsp_codegen::Expr, train: f64, validation: f64, chosen: bool| {
+            let simple = if self.library.simplifies() { simplify::simplify(expr) } else { expr.clone() };
+            validation::FrontRow {
+                kind: kind.to_string(),
+                complexity: simple.terms().len(),
+                simplified: dsp_codegen::infix::print(&simple),
+                ops: expr.op_count(),
+                train_reward: train,
+                validation,
+                expression: dsp_codegen::infix::print(expr),
+                prefix: expr.prefix_strings(),
+                chosen,
+                policy: None,
+            }
+        };
+        let final_kind = finished.map(|f| if f.optimization.as_ref().is_some_and(|o| o.improved) { "optimized" } else { "" });
+        let mut rows: Vec<validation::FrontRow> = validated
+            .finalists
+            .iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let kind = if f.on_front { "front" } else { "hall" };
+                let mut r = row(kind, &self.library.expr(&f.tokens), f.train_reward, f.validation, i == validated.chosen);
+                // The search's own choice is not the policy written when optimized constants replace it.
+                r.chosen &= final_kind != Some("optimized");
+                r.complexity = f.complexity;
+                r
+            })
+            .collect();
+        if let Some(f) = finished {
+            let whole = |actions: &[dsp_codegen::Expr]| Some(actions.iter().map(|e| e.prefix_strings()).collect());
+            if final_kind == Some("optimized") {
+                let mut r = row("optimized", &f.policy.actions[self.dim], f.found.reward, f.final_validation, true);
+                r.policy = whole(&f.policy.actions);
+                rows.push(r);
+            }
+            if let Some(readable) = &f.readable {
+                let mut r = row("readable", &readable.actions[self.dim], f.found.reward, readable.validation, false);
+                r.policy = whole(&readable.actions);
+                rows.push(r);
+            }
+        }
+        validation::FrontFile {
+            format: validation::FRONT_FORMAT.to_string(),
+            env: self.spec.qualified_id(),
+            observation_size: self.spec.observation_size,
+            action_bounds: self.spec.action_bounds.clone(),
+            library: self.library.names(),
+            round,
+            dim: self.dim + 1,
+            select: validated.rule.to_string(),
+            validation_episodes: validated.episodes,
+            validation_first_seed: self.config.validation.first_seed,
+            rows,
+        }
+    }
+
+    /// The expression this round ends with, chosen on validation episodes
+    /// ([`Search::validate`]), and the held-out return of the hybrid it completes (expressions
+    /// found so far, the anchor for the rest).
+    pub fn round_result(&self, states: &[RunState], observer: &dyn Observer) -> Result<RoundResult, SearchError> {
+        let validated = self.validate(states, observer)?;
+        let chosen = validated.chosen();
+        let found = Scored { tokens: chosen.tokens.clone(), reward: chosen.train_reward };
+        let hybrid = self.hybrid(&found.tokens);
         let c = &self.config;
         let heldout = evaluate_hybrid(&hybrid, &self.registration, c.evaluation.first_seed, c.evaluation.episodes)?;
         Ok(RoundResult {
             dim: self.dim,
-            restart,
-            found: best.clone(),
-            expr: self.library.expr(&best.tokens),
+            restart: chosen.restart,
+            expr: self.library.expr(&found.tokens),
+            found,
             hybrid,
             heldout,
+            validated,
         })
     }
 
@@ -252,19 +334,27 @@ impl Search {
     /// completes the policy (every other dimension already an expression); returns the final
     /// policy with its provenance.
     pub fn finish(&self, states: &[RunState]) -> Result<Finished, SearchError> {
-        let finished = self.finish_observed(states, &run::Silent)?;
+        let finished = self.finish_observed(states, None, &run::Silent)?;
         Ok(finished.unwrap_or_else(|| unreachable!("a silent observer never stops the search")))
     }
 
     /// [`Search::finish`], reporting each step to `observer` and stopping between steps and
     /// between CMA-ES generations once it asks to: `None` then (nothing is half done; calling
-    /// this again on the same states redoes it all and gives the same result).
+    /// this again on the same states redoes it all and gives the same result). `validated`:
+    /// the round's validation ([`Search::validate`]) if it was done already.
     pub fn finish_observed(
         &self,
         states: &[RunState],
+        validated: Option<Validated>,
         observer: &dyn Observer,
     ) -> Result<Option<Finished>, SearchError> {
-        let (restart, best) = self.best(states).ok_or(SearchError::NothingEvaluated)?;
+        let validated = match validated {
+            Some(v) => v,
+            None => self.validate(states, observer)?,
+        };
+        let chosen = validated.chosen().clone();
+        let restart = chosen.restart;
+        let best = Scored { tokens: chosen.tokens.clone(), reward: chosen.train_reward };
         let found = self.policy(&best.tokens).ok_or(SearchError::NotSymbolic)?;
         let c = &self.config;
         let heldout = |p: &PolicyFile| {
@@ -305,16 +395,12 @@ impl Search {
             };
             let result = constants::optimize(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)?;
             let Some(result) = result else { return Ok(None) };
-            observer.stage(Stage::Validation { episodes: c.constant_optimization.validation_episodes });
-            let validation_seeds: Vec<u64> = (0..c.constant_optimization.validation_episodes as u64)
-                .map(|i| c.constant_optimization.validation_seed + i)
-                .collect();
+            let v = &c.validation;
+            observer.stage(Stage::Validation { episodes: v.episodes });
             let mut candidate = found.clone();
             candidate.actions = result.exprs.clone();
-            let validation = (
-                constants::mean_return_on(&found, &self.registration, &validation_seeds),
-                constants::mean_return_on(&candidate, &self.registration, &validation_seeds),
-            );
+            let validation =
+                (chosen.validation, evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean);
             let improved = result.after > found_score && validation.1 > validation.0;
             if improved {
                 policy.actions = result.exprs.clone();
@@ -324,14 +410,47 @@ impl Search {
         if observer.should_stop() {
             return Ok(None);
         }
-        let after = if optimization.as_ref().is_some_and(|(o, _)| o.improved) {
+        let improved = optimization.as_ref().is_some_and(|(o, _)| o.improved);
+        let after = if improved {
             observer.stage(Stage::HeldOutOptimized { episodes });
             heldout(&policy)?
         } else {
             before
         };
+        let final_validation = match &optimization {
+            Some((o, validation)) if o.improved => validation.1,
+            _ => chosen.validation,
+        };
+        if observer.should_stop() {
+            return Ok(None);
+        }
+        let readable = self.readable(&policy, final_validation, observer)?;
         let mut extra = serde_json::Map::new();
         extra.insert("restart".into(), restart.into());
+        extra.insert(
+            "validation".into(),
+            serde_json::json!({
+                "episodes": validated.episodes,
+                "first_seed": c.validation.first_seed,
+                "select": validated.rule.to_string(),
+                "finalists": validated.finalists.len(),
+                "front_size": validated.front().count(),
+                "chosen_complexity": chosen.complexity,
+                "chosen_validation": chosen.validation,
+                "best_validation": validated.finalists[validated.best].validation,
+                "final_validation": final_validation,
+            }),
+        );
+        if let Some(r) = &readable {
+            extra.insert(
+                "readable".into(),
+                serde_json::json!({
+                    "expressions": r.actions.iter().map(dsp_codegen::infix::print).collect::<Vec<_>>(),
+                    "digits": r.digits,
+                    "validation": r.validation,
+                }),
+            );
+        }
         let texts =
             |ps: &PolicyFile| -> serde_json::Value { ps.formulas().into_iter().map(serde_json::Value::from).collect() };
         extra.insert("expressions_found".into(), texts(&found));
@@ -347,7 +466,6 @@ impl Search {
                     "evaluations": o.evaluations,
                     "train_reward_before": o.before,
                     "train_reward_after": o.after,
-                    "validation_episodes": c.constant_optimization.validation_episodes,
                     "validation_before": validation.0,
                     "validation_after": validation.1,
                     "improved": o.improved,
@@ -371,8 +489,52 @@ impl Search {
             heldout_before: before,
             heldout_after: after,
             optimization,
+            validated,
+            final_validation,
+            readable,
         }))
     }
+
+    /// The readable rewrite of `policy`: simplified, its constants rounded to the fewest
+    /// significant digits (1 to 6) whose validation mean stays within 0.1% of the reward range
+    /// of `keep` (the policy's own); `None` if no rounding keeps it, or nothing changes.
+    fn readable(&self, policy: &PolicyFile, keep: f64, observer: &dyn Observer) -> Result<Option<Readable>, SearchError> {
+        if !self.library.simplifies() {
+            return Ok(None);
+        }
+        let v = &self.config.validation;
+        let (lo, hi) = self.spec.reward_scale;
+        let tolerance = 0.001 * (hi - lo).abs();
+        let simplified: Vec<dsp_codegen::Expr> = policy.actions.iter().map(simplify::simplify).collect();
+        let mut tried: Vec<Vec<dsp_codegen::Expr>> = vec![policy.actions.clone()];
+        for digits in 1..=6 {
+            let actions: Vec<dsp_codegen::Expr> =
+                simplified.iter().map(|e| simplify::round_constants(e, digits)).collect();
+            if tried.contains(&actions) {
+                continue;
+            }
+            tried.push(actions.clone());
+            observer.stage(Stage::Readable { digits, episodes: v.episodes });
+            let mut candidate = policy.clone();
+            candidate.actions = actions.clone();
+            let validation = evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean;
+            if validation >= keep - tolerance {
+                return Ok(Some(Readable { actions, digits, validation }));
+            }
+        }
+        Ok(None)
+    }
+}
+
+/// A policy's readable rewrite: simplified, constants rounded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Readable {
+    /// The rewritten expressions, one per action dimension.
+    pub actions: Vec<dsp_codegen::Expr>,
+    /// Significant digits the constants were rounded to.
+    pub digits: usize,
+    /// Its mean return on the validation episodes.
+    pub validation: f64,
 }
 
 fn make(registration: &Registration) -> Result<Box<dyn env::Env>, SearchError> {
@@ -412,6 +574,8 @@ pub struct RoundResult {
     pub hybrid: Hybrid,
     /// The held-out returns of `hybrid` (the configured evaluation episodes).
     pub heldout: ReturnStats,
+    /// The round's finalists on the validation episodes, and the choice among them.
+    pub validated: Validated,
 }
 
 /// The result of a finished search.
@@ -429,4 +593,10 @@ pub struct Finished {
     pub heldout_after: ReturnStats,
     /// What constant optimization did; `None` when it is disabled.
     pub optimization: Option<constants::Optimized>,
+    /// The last round's finalists on the validation episodes, and the choice among them.
+    pub validated: Validated,
+    /// The final policy's validation mean (with its optimized constants, when kept).
+    pub final_validation: f64,
+    /// The final policy's readable rewrite, when there is one that keeps its validation mean.
+    pub readable: Option<Readable>,
 }

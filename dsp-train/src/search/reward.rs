@@ -25,6 +25,7 @@ pub struct RewardFunction {
     assembly: Assembly,
     n_actions: usize,
     seeds: Vec<u64>,
+    ceiling: Option<f64>,
 }
 
 /// A thread's environments (one per training seed) and buffers.
@@ -46,7 +47,23 @@ impl RewardFunction {
         seeds: Vec<u64>,
     ) -> RewardFunction {
         let assembly = Assembly::new(frame, library.const_pool(), Some(dim));
-        RewardFunction { registration, library, assembly, n_actions: frame.sources.len(), seeds }
+        let mut f =
+            RewardFunction { registration, library, assembly, n_actions: frame.sources.len(), seeds, ceiling: None };
+        f.ceiling = f.bound_at_reset();
+        f
+    }
+
+    /// The mean over the training episodes of each one's bound on the return from its first
+    /// state: no expression can score more.
+    fn bound_at_reset(&self) -> Option<f64> {
+        let mut env = self.make_env();
+        let mut obs = vec![0.0; env.spec().observation_size];
+        let mut total = 0.0;
+        for &seed in &self.seeds {
+            env.reset(seed, &mut obs);
+            total += env.return_bound()?;
+        }
+        Some(total / self.seeds.len() as f64)
     }
 
     fn make_env(&self) -> Box<dyn Env> {
@@ -120,6 +137,10 @@ impl Scorer for RewardFunction {
             }
         }
         Outcome::Exact(w.returns.iter().sum::<f64>() / lanes as f64)
+    }
+
+    fn ceiling(&self) -> Option<f64> {
+        self.ceiling
     }
 }
 

@@ -12,8 +12,9 @@ use std::time::Instant;
 
 use dsp_codegen::PolicyFile;
 
-use super::anchoring::{Plan, RoundRecord};
+use super::anchoring::{Plan, RoundRecord, RoundValidation};
 use super::run::{Observer, RunState, Scored};
+use super::validation::FrontFile;
 use super::{Finished, RoundResult, Search, SearchError, evaluation_of};
 use crate::config::SearchConfig;
 use crate::env::{EnvSpec, Registration};
@@ -32,6 +33,12 @@ pub trait Host: Observer {
 
     /// Round `k` is done and recorded; `records` holds every finished round, its own last.
     fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError>;
+
+    /// Round `k`'s front and finalists are known: after the round, and again, with the final
+    /// policy's rows, after the last round's final steps.
+    fn front(&mut self, _k: usize, _front: &FrontFile) -> Result<(), SearchError> {
+        Ok(())
+    }
 
     /// The constant optimization and held-out evaluation of the final policy start.
     fn finishing(&mut self) {}
@@ -122,10 +129,11 @@ impl Rounds {
             // Only the last round runs again once recorded (`first` above), and only when a
             // resume raised the budget: then its record is made anew from where it got to.
             let advanced = states.iter().map(|s| s.iteration).sum::<usize>() > iterations_before;
+            let mut validated = None;
             if k == records.len() || advanced {
                 records.truncate(k);
                 // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
-                let result = search.round_result(&states)?;
+                let result = search.round_result(&states, &*host)?;
                 records.push(RoundRecord {
                     round: k + 1,
                     dim: search.dim + 1,
@@ -135,9 +143,12 @@ impl Rounds {
                     restart: result.restart,
                     policy: result.hybrid.describe(),
                     heldout: evaluation_of(&result.heldout, &self.config),
+                    validation: Some(RoundValidation::of(&result.validated)),
                     wall_seconds: tenths(spent_before + started.elapsed().as_secs_f64()),
                 });
                 host.round_recorded(&records, &result)?;
+                host.front(k, &search.front_file(k + 1, &result.validated, None))?;
+                validated = Some(result.validated);
             }
             if k + 1 < n {
                 continue;
@@ -147,9 +158,10 @@ impl Rounds {
             }
             let started = Instant::now();
             host.finishing();
-            let Some(mut finished) = search.finish_observed(&states, &*host)? else {
+            let Some(mut finished) = search.finish_observed(&states, validated, &*host)? else {
                 return Ok(stopped(n, &search, Some(best)));
             };
+            host.front(n - 1, &search.front_file(n, &finished.validated, Some(&finished)))?;
             if let Some(p) = finished.policy.provenance.as_mut() {
                 // Every round's search and held-out evaluation, then these final steps.
                 let wall = records.iter().map(|r| r.wall_seconds).sum::<f64>() + started.elapsed().as_secs_f64();

@@ -9,6 +9,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
 use serde::{Deserialize, Serialize};
 
+use super::front::{self, Front};
 use super::generator::{Adam, Generator};
 use super::library::Library;
 use super::prior::Prior;
@@ -95,6 +96,13 @@ pub struct RunState {
     pub rng: ChaCha12Rng,
     /// The best expressions seen in this run.
     pub hall: HallOfFame,
+    /// The best expression at each complexity seen in this run.
+    pub front: Front,
+    /// The iteration (counted from 1) in which the front last changed.
+    pub front_changed: usize,
+    /// Whether the run stopped before its budget because it could not improve
+    /// ([`crate::config::EarlyStop`]).
+    pub stopped_early: bool,
     /// One row per iteration done.
     pub log: Vec<IterationLog>,
 }
@@ -106,7 +114,23 @@ impl RunState {
         let mut rng = ChaCha12Rng::seed_from_u64(config.seed.wrapping_add(restart as u64));
         let generator = Generator::new(library, config.hidden, &mut rng);
         let adam = Adam::new(generator.params().len(), config.learning_rate);
-        RunState { restart, iteration: 0, generator, adam, rng, hall: HallOfFame::default(), log: Vec::new() }
+        RunState {
+            restart,
+            iteration: 0,
+            generator,
+            adam,
+            rng,
+            hall: HallOfFame::default(),
+            front: Front::default(),
+            front_changed: 0,
+            stopped_early: false,
+            log: Vec::new(),
+        }
+    }
+
+    /// Whether the run has nothing left to do: its budget spent, or stopped early.
+    pub fn is_done(&self, config: &SearchConfig) -> bool {
+        self.stopped_early || self.iteration >= config.iterations()
     }
 
     /// The run's best expression so far (the hall of fame's first).
@@ -150,6 +174,20 @@ pub enum Stage {
     /// Held-out episodes of the policy with optimized constants.
     HeldOutOptimized {
         /// How many held-out episodes.
+        episodes: usize,
+    },
+    /// A round's finalists scored on the validation episodes.
+    ValidatingFinalists {
+        /// How many finalists.
+        finalists: usize,
+        /// Validation episodes each.
+        episodes: usize,
+    },
+    /// The readable rewrite, its constants rounded to `digits`, on the validation episodes.
+    Readable {
+        /// Significant digits tried.
+        digits: usize,
+        /// Validation episodes.
         episodes: usize,
     },
 }
@@ -202,6 +240,11 @@ pub trait Scorer: Sync {
     /// The expression's reward; a scorer may instead return `Below(b)` as soon as it can prove
     /// the reward is at most `b < threshold()` (the threshold may rise while it runs).
     fn score(&self, worker: &mut Self::Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome;
+    /// The most any expression can score, if the scorer knows it: a run whose best reaches it
+    /// cannot improve ([`crate::config::EarlyStop`]).
+    fn ceiling(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// The risk-seeking loss of a batch (docs/method.md section 6), from the kept samples' advantages
@@ -265,9 +308,9 @@ fn load(bits: &AtomicU64) -> f64 {
     f64::from_bits(bits.load(Ordering::Relaxed))
 }
 
-/// Scores a batch: every sample gets its exact reward, or a bound proving it is below both the
-/// batch's quantile and the hall of fame's bar. Returns the outcomes (by sample) and how many
-/// expressions were scored.
+/// Scores a batch: every sample gets its exact reward, or a bound proving it is below the
+/// batch's quantile, the hall of fame's bar and its own `cap` (the front's bar at its
+/// complexity). Returns the outcomes (by sample) and how many expressions were scored.
 ///
 /// Which samples end up screened depends on the order evaluations finish in, but the exact
 /// rewards, the quantile, the selected samples and the hall of fame do not.
@@ -276,6 +319,7 @@ fn score_batch<S: Scorer>(
     batch: &[&[u8]],
     k: usize,
     hall_bar: f64,
+    cap: &(dyn Fn(&[u8]) -> f64 + Sync),
     cache: &mut RewardCache,
 ) -> (Vec<Outcome>, usize) {
     // Distinct expressions with their multiplicities, most frequent first: frequent samples
@@ -300,13 +344,13 @@ fn score_batch<S: Scorer>(
         }
     }
     // A cached bound under the starting threshold stays under it: the threshold only rises.
-    let todo: Vec<(&[u8], usize)> = distinct
+    let todo: Vec<(&[u8], usize, f64)> = distinct
         .iter()
-        .copied()
-        .filter(|(t, _)| match cache.scores.get(*t) {
+        .map(|&(t, c)| (t, c, cap(t)))
+        .filter(|(t, _, cap)| match cache.scores.get(*t) {
             None => true,
             Some(Outcome::Exact(_)) => false,
-            Some(Outcome::Below(b)) => *b >= start,
+            Some(Outcome::Below(b)) => *b >= start.min(*cap),
         })
         .collect();
     let threshold = Mutex::new(threshold);
@@ -320,10 +364,10 @@ fn score_batch<S: Scorer>(
                 let mut worker = scorer.worker();
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(tokens, count)) = todo.get(i) else {
+                    let Some(&(tokens, count, cap)) = todo.get(i) else {
                         break;
                     };
-                    let outcome = scorer.score(&mut worker, tokens, &|| load(&current));
+                    let outcome = scorer.score(&mut worker, tokens, &|| load(&current).min(cap));
                     if let Outcome::Exact(r) = outcome {
                         // Stored under the lock: the k-th largest only rises as rewards are
                         // added, and storing in lock order keeps the shared value rising too.
@@ -336,7 +380,7 @@ fn score_batch<S: Scorer>(
             });
         }
     });
-    for ((tokens, _), result) in todo.iter().zip(results) {
+    for ((tokens, _, _), result) in todo.iter().zip(results) {
         if let Some(outcome) = result.into_inner().unwrap_or_else(|e| e.into_inner()) {
             cache.scores.insert(tokens.to_vec(), outcome);
         }
@@ -357,7 +401,7 @@ pub fn run<S: Scorer>(
     cache: &mut RewardCache,
     observer: &dyn Observer,
 ) {
-    while state.iteration < config.iterations() && !observer.should_stop() {
+    while !state.is_done(config) && !observer.should_stop() {
         iterate(config, library, prior, reward, reward_scale, state, cache);
         observer.iteration(state, library);
         if state.iteration % config.checkpoint_every == 0 {
@@ -390,12 +434,17 @@ pub fn iterate<S: Scorer>(
     } else {
         f64::NEG_INFINITY
     };
-    let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, cache);
+    let complexities: HashMap<&[u8], usize> = tokens.iter().map(|&t| (t, front::complexity(library, t))).collect();
+    let front_bar = |t: &[u8]| state.front.bar(complexities[t]);
+    let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, &front_bar, cache);
     let exact: Vec<Option<f64>> =
         outcomes.iter().map(|o| if let Outcome::Exact(r) = o { Some(*r) } else { None }).collect();
+    let mut front_changed = false;
     for (s, r) in batch.iter().zip(&exact) {
         if let Some(r) = r {
             state.hall.offer(config.hall_of_fame, &s.tokens, *r);
+            let (complexity, divisions) = (complexities[s.tokens.as_slice()], front::divisions(library, &s.tokens));
+            front_changed |= state.front.offer(&s.tokens, *r, complexity, divisions);
         }
     }
 
@@ -424,6 +473,16 @@ pub fn iterate<S: Scorer>(
     adam.step(params, &grad);
 
     state.iteration += 1;
+    if front_changed {
+        state.front_changed = state.iteration;
+    }
+    let best = state.hall.best().map_or(f64::NEG_INFINITY, |b| b.reward);
+    if config.early_stop.enabled
+        && reward.ceiling().is_some_and(|ceiling| best >= ceiling)
+        && state.iteration - state.front_changed >= config.early_stop.patience
+    {
+        state.stopped_early = true;
+    }
     let unique = {
         let mut t = tokens.clone();
         t.sort();
@@ -438,7 +497,7 @@ pub fn iterate<S: Scorer>(
     state.log.push(IterationLog {
         iteration: state.iteration,
         expressions: state.iteration * m,
-        best: state.hall.best().map_or(f64::NEG_INFINITY, |b| b.reward),
+        best,
         quantile,
         mean: known.iter().sum::<f64>() / known.len().max(1) as f64,
         screened: exact.iter().filter(|r| r.is_none()).count(),
@@ -523,5 +582,87 @@ mod tests {
         );
         assert!(last.mean > first.mean + 1.0, "mean reward {} -> {}", first.mean, last.mean);
         assert!(last.quantile > first.quantile, "quantile {} -> {}", first.quantile, last.quantile);
+    }
+
+    /// Rewards expressions by how many of their leaves are `s2`, and records every exact
+    /// score: the best at each length is known (a tree of length L has at most (L+1)/2 leaves).
+    struct CountLeaves {
+        s2: u8,
+        scored: Mutex<Vec<(Vec<u8>, f64)>>,
+        /// Rewards above this are cut to it, and it is the scorer's ceiling if finite.
+        cap: f64,
+    }
+    impl Scorer for CountLeaves {
+        type Worker = ();
+        fn worker(&self) {}
+        fn score(&self, _: &mut (), tokens: &[u8], _: &dyn Fn() -> f64) -> Outcome {
+            let r = (tokens.iter().filter(|&&t| t == self.s2).count() as f64).min(self.cap);
+            self.scored.lock().unwrap().push((tokens.to_vec(), r));
+            Outcome::Exact(r)
+        }
+        fn ceiling(&self) -> Option<f64> {
+            self.cap.is_finite().then_some(self.cap)
+        }
+    }
+
+    /// A library without `add`, `sub` and `mul`, so that complexity is the sampled length.
+    fn leaf_library() -> (Library, u8) {
+        let library = Library::new(&["div".into(), "sin".into(), "exp".into()], &[], 3).unwrap();
+        let s2 = library.index_of(super::super::library::LibraryToken::Input(1)).unwrap();
+        (library, s2)
+    }
+
+    #[test]
+    fn the_front_holds_the_best_scored_expression_of_every_complexity() {
+        let mut config = SearchConfig::default();
+        config.budget = 30 * config.batch_size;
+        config.early_stop.enabled = false;
+        let (library, s2) = leaf_library();
+        let prior = Prior::new(&library, config.prior.clone());
+        let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: f64::INFINITY };
+        let mut state = RunState::new(&config, &library, 0);
+        run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
+        let scored = scorer.scored.into_inner().unwrap();
+        let mut best: HashMap<usize, f64> = HashMap::new();
+        for (tokens, r) in &scored {
+            let e = best.entry(tokens.len()).or_insert(f64::NEG_INFINITY);
+            *e = e.max(*r);
+        }
+        assert_eq!(state.front.members.len(), best.len());
+        for m in &state.front.members {
+            assert_eq!(m.complexity, m.tokens.len());
+            assert_eq!(m.reward, best[&m.complexity], "complexity {}", m.complexity);
+            assert!(m.reward <= ((m.complexity + 1) / 2) as f64);
+        }
+        // The optimum itself at the short even lengths: L/2 leaves, all s2, under one unary op
+        // (sin(s2/s2), exp(s2/(s2/s2)), ...). The prior's constraints rule out the all-binary
+        // trees an odd length needs for its (L+1)/2.
+        for length in (4..=12).step_by(2) {
+            assert_eq!(state.front.bar(length), (length / 2) as f64, "length {length}");
+        }
+    }
+
+    #[test]
+    fn a_run_at_the_ceiling_stops_once_its_front_settles() {
+        let mut config = SearchConfig::default();
+        config.budget = 200 * config.batch_size;
+        config.early_stop.patience = 3;
+        let (library, s2) = leaf_library();
+        let prior = Prior::new(&library, config.prior.clone());
+        // Rewards capped at 2, which any expression with two s2 leaves reaches: the front
+        // fills up at once and then cannot change.
+        let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 2.0 };
+        let mut state = RunState::new(&config, &library, 0);
+        run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
+        assert!(state.stopped_early);
+        assert!(state.is_done(&config));
+        assert_eq!(state.iteration, state.front_changed + 3);
+        assert!(state.iteration < 200, "{} iterations", state.iteration);
+        // Without early stopping the same run spends its budget.
+        config.early_stop.enabled = false;
+        let mut state = RunState::new(&config, &library, 0);
+        let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 2.0 };
+        run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
+        assert_eq!((state.iteration, state.stopped_early), (200, false));
     }
 }

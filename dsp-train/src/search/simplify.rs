@@ -49,6 +49,23 @@ pub fn simplify(expr: &Expr) -> Expr {
     Expr::new(terms, expr.n_inputs()).unwrap_or_else(|_| expr.clone())
 }
 
+/// `expr` with every constant rounded to `digits` significant decimal digits (at least 1).
+pub fn round_constants(expr: &Expr, digits: usize) -> Expr {
+    let digits = digits.max(1);
+    let terms: Vec<Term> = expr
+        .terms()
+        .iter()
+        .map(|t| match *t {
+            Term::Const(c) => {
+                Term::Const(format!("{c:.*e}", digits - 1).parse::<f64>().ok().filter(|r| r.is_finite()).unwrap_or(c))
+            }
+            other => other,
+        })
+        .collect();
+    // Only constants change: the tree stays valid.
+    Expr::new(terms, expr.n_inputs()).unwrap_or_else(|_| expr.clone())
+}
+
 fn node(n: Node) -> Node {
     let Node::Apply(op, args) = n else { return n };
     let args: Vec<Node> = args.into_iter().map(node).collect();
