@@ -52,11 +52,13 @@ pub struct Figures {
     pub policy_steps_per_second: f64,
     /// The infix formula of that policy, the same for every action dimension.
     pub policy: String,
-    /// Sampled expressions per second of the search (its budget of 25 batches over the
-    /// wall-clock time), on `threads` threads.
+    /// Sampled expressions per second of the search (its budget over the wall-clock time), on
+    /// `threads` threads.
     pub expressions_per_second: f64,
-    /// How many search iterations ran, of a budget of 25 batches of the default configuration.
+    /// How many search iterations ran ([`workload`]).
     pub iterations: usize,
+    /// Expressions per iteration.
+    pub batch_size: usize,
     /// The size of the rayon pool the search ran in.
     pub threads: usize,
     /// The fraction of the sampled expressions scored for the first time (the others were cached),
@@ -79,12 +81,22 @@ impl std::fmt::Display for Figures {
         )?;
         write!(
             f,
-            "  search                     {:>12.0} expressions/s ({} iterations of the default configuration, {:.0}% of samples new)",
+            "  search                     {:>12.0} expressions/s ({} iterations of {} expressions, the default configuration otherwise; {:.0}% of samples new)",
             self.expressions_per_second,
             self.iterations,
+            self.batch_size,
             100.0 * self.unique_fraction
         )
     }
+}
+
+/// The search part's workload, `(iterations, batch size)`: 25 batches of 200 for the classic
+/// environments; 4 batches of 50 for the Box2D and Bullet ones, whose expressions cost a
+/// thousand times more to score (BipedalWalker and Hopper about a second each on one core),
+/// so that every bench ends within two minutes on 2 cores. The workload is fixed per
+/// environment: two builds compare on the same expressions.
+pub fn workload(registration: &env::Registration) -> (usize, usize) {
+    if registration.feature.is_some() { (4, 50) } else { (25, 200) }
 }
 
 /// Runs the workload in the current rayon pool.
@@ -133,12 +145,16 @@ pub fn run(env_id: &str) -> Result<Figures, BenchError> {
     }
     let policy_rate = steps as f64 / start.elapsed().as_secs_f64();
 
-    // The search itself: 25 iterations of one restart of the default configuration; for a
+    // The search itself: a few iterations of one restart of the default configuration; for a
     // multi-action environment, of its first round, against the shipped anchor.
     let mut config = SearchConfig::for_env(env_id);
+    let (iterations, batch_size) = workload(&registration);
     config.restarts = 1;
-    config.budget = 25 * config.batch_size;
+    config.batch_size = batch_size;
+    config.budget = iterations * batch_size;
     config.constant_optimization.enabled = false;
+    // The whole workload runs, solved or not.
+    config.early_stop.enabled = false;
     let anchor = match builtin_anchor(&spec.qualified_id()) {
         Some(text) => Some(std::sync::Arc::new(MlpAnchor::from_json(text)?)),
         None => None,
@@ -159,6 +175,7 @@ pub fn run(env_id: &str) -> Result<Figures, BenchError> {
         policy: formula,
         expressions_per_second: config.budget as f64 / seconds,
         iterations: log.len(),
+        batch_size,
         threads: rayon::current_num_threads(),
         unique_fraction: evaluated as f64 / config.budget as f64,
     })

@@ -308,6 +308,12 @@ impl SearchConfig {
             c.restarts = 2;
             c.budget = 60_000;
         }
+        // The Bullet pendulums' episodes run 1000 steps: 27 expressions per second on 2 threads
+        // for the swing-up, so 2 x 50,000 expressions take about an hour.
+        if env_id.contains("Swingup") || env_id.contains("DoublePendulum") {
+            c.restarts = 2;
+            c.budget = 50_000;
+        }
         if env_id.contains("BipedalWalker") {
             c.restarts = 2;
             c.budget = 10_000;
