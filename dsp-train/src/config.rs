@@ -252,11 +252,7 @@ impl Default for LibraryConfig {
 
 impl Default for ConstantOptimization {
     fn default() -> Self {
-        ConstantOptimization {
-            enabled: true,
-            episodes: 50,
-            evaluations: 1500,
-        }
+        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500 }
     }
 }
 

@@ -344,16 +344,8 @@ fn a_two_action_search_records_its_rounds_and_resumes_after_one() {
     assert_eq!(rounds[1]["validation"]["episodes"], 2, "{rounds}");
     // Any member of round 1's front, completed by the finished policy's second dimension.
     let picked = dir.path().join("picked.json");
-    let pick = dsp_train(&[
-        "front",
-        whole.to_str().unwrap(),
-        "--round",
-        "1",
-        "--pick",
-        "1",
-        "-o",
-        picked.to_str().unwrap(),
-    ]);
+    let pick =
+        dsp_train(&["front", whole.to_str().unwrap(), "--round", "1", "--pick", "1", "-o", picked.to_str().unwrap()]);
     assert!(pick.status.success(), "{}", stderr(&pick));
     assert_eq!(
         dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(&picked).unwrap()).unwrap().actions.len(),

@@ -112,10 +112,9 @@ pub fn run(args: FrontArgs) -> CommandResult {
         }
         let (_, dir) = &selected[0];
         let front = files::read_front(dir)?;
-        let row = k
-            .checked_sub(1)
-            .and_then(|i| front.rows.get(i))
-            .ok_or_else(|| format!("--pick {k}: {} has rows 1 to {}", dir.join(files::FRONT_FILE).display(), front.rows.len()))?;
+        let row = k.checked_sub(1).and_then(|i| front.rows.get(i)).ok_or_else(|| {
+            format!("--pick {k}: {} has rows 1 to {}", dir.join(files::FRONT_FILE).display(), front.rows.len())
+        })?;
         let policy = row.to_policy(&front, base.as_ref()).map_err(|e| format!("--pick {k}: {e}"))?;
         files::write_text(output, &policy.to_json())?;
         for (i, formula) in policy.formulas().iter().enumerate() {

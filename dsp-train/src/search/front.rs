@@ -58,8 +58,9 @@ impl Front {
     pub fn offer(&mut self, tokens: &[u8], reward: f64, complexity: usize, divisions: usize) -> bool {
         let member = Member { tokens: tokens.to_vec(), reward, complexity, divisions };
         match self.members.binary_search_by_key(&complexity, |m| m.complexity) {
-            Ok(i) if self.members[i].reward < reward
-                || self.members[i].reward == reward && divisions < self.members[i].divisions =>
+            Ok(i)
+                if self.members[i].reward < reward
+                    || self.members[i].reward == reward && divisions < self.members[i].divisions =>
             {
                 self.members[i] = member;
                 true
@@ -83,7 +84,6 @@ impl Front {
         }
         merged
     }
-
 }
 
 /// How many division operators a token sequence of `library` has.

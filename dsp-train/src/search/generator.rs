@@ -11,6 +11,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha12Rng;
+use rayon::prelude::*;
 
 use super::library::Library;
 use super::prior::{PartialTree, Prior, Relatives};
@@ -206,7 +207,10 @@ impl Generator {
         }
     }
 
-    /// Samples `count` complete expressions. Batched: all trees advance one token per step.
+    /// Samples `count` complete expressions. Batched: all trees advance one token per step,
+    /// in parallel in the current rayon pool. Each draw takes one `u64` from `rng` at the
+    /// position it has in the serial order (tree by tree within a step, step by step), so the
+    /// samples and the stream's final position are the same whatever the number of threads.
     /// `gamma` discounts the entropies reported with each sample.
     pub fn sample(
         &self,
@@ -217,38 +221,46 @@ impl Generator {
         rng: &mut ChaCha12Rng,
     ) -> Vec<Sample> {
         let n = self.shape.hidden;
-        let l = self.shape.tokens;
-        let mut trees = vec![PartialTree::default(); count];
-        let mut h = vec![0.0; count * n];
-        let mut c = vec![0.0; count * n];
-        let mut z = vec![0.0; self.shape.gates()];
-        let mut logits = vec![0.0; l];
-        let mut adjust = vec![0.0; l];
-        let mut weights = vec![0.0; l];
-        let mut entropy = vec![0.0; count];
+        let mut trees: Vec<Sampling> = (0..count)
+            .map(|_| Sampling {
+                tree: PartialTree::default(),
+                h: vec![0.0; n],
+                c: vec![0.0; n],
+                entropy: 0.0,
+                draw: None,
+            })
+            .collect();
         let mut discount = 1.0;
         loop {
-            let mut any = false;
-            for (b, tree) in trees.iter_mut().enumerate() {
-                if tree.is_complete() {
-                    continue;
-                }
-                any = true;
-                let (hb, cb) = (&mut h[b * n..(b + 1) * n], &mut c[b * n..(b + 1) * n]);
-                self.preactivations(self.input_slots(tree.relatives()), hb, &mut z);
-                self.cell(&z, cb, hb, None);
-                self.output(hb, &mut logits);
-                prior.logits(tree, &mut adjust);
-                let (token, h) = sample_categorical(&logits, &adjust, &mut weights, rng);
-                entropy[b] += discount * h;
-                tree.push(library, token as u8);
+            // Each active tree's place in this step's draws.
+            let base = rng.get_word_pos();
+            let mut active = 0u128;
+            for t in &mut trees {
+                t.draw = (!t.tree.is_complete()).then(|| {
+                    active += 1;
+                    base + WORDS_PER_DRAW * (active - 1)
+                });
             }
-            if !any {
+            if active == 0 {
                 break;
             }
+            let scratch = || Scratch::new(&self.shape);
+            let stream: &ChaCha12Rng = rng;
+            trees.par_iter_mut().with_min_len(8).for_each_init(scratch, |scratch, t| {
+                let Some(position) = t.draw else { return };
+                self.preactivations(self.input_slots(t.tree.relatives()), &t.h, &mut scratch.z);
+                self.cell(&scratch.z, &mut t.c, &mut t.h, None);
+                self.output(&t.h, &mut scratch.logits);
+                prior.logits(&t.tree, &mut scratch.adjust);
+                let mut draw = rng_at(stream, position);
+                let (token, h) = sample_categorical(&scratch.logits, &scratch.adjust, &mut scratch.weights, &mut draw);
+                t.entropy += discount * h;
+                t.tree.push(library, token as u8);
+            });
+            rng.set_word_pos(base + WORDS_PER_DRAW * active);
             discount *= gamma;
         }
-        trees.into_iter().zip(entropy).map(|(t, entropy)| Sample { tokens: t.tokens().to_vec(), entropy }).collect()
+        trees.into_iter().map(|t| Sample { tokens: t.tree.tokens().to_vec(), entropy: t.entropy }).collect()
     }
 
     /// Replays the sampling of `tokens`, keeping what backpropagation needs.
@@ -400,6 +412,41 @@ fn softmax_with_entropy(logits: &[f64], adjust: &[f64]) -> (Vec<f64>, Vec<f64>, 
     let probs: Vec<f64> = log_probs.iter().map(|&lp| lp.exp()).collect();
     let entropy = -probs.iter().zip(&log_probs).filter(|(p, _)| **p > 0.0).map(|(p, lp)| p * lp).sum::<f64>();
     (probs, log_probs, entropy)
+}
+
+/// A tree being sampled: its LSTM state, its discounted entropy so far, and where this step's
+/// draw comes from in the run's stream (`None` once the tree is complete).
+struct Sampling {
+    tree: PartialTree,
+    h: Vec<f64>,
+    c: Vec<f64>,
+    entropy: f64,
+    draw: Option<u128>,
+}
+
+/// One thread's buffers for a sampling step.
+struct Scratch {
+    z: Vec<f64>,
+    logits: Vec<f64>,
+    adjust: Vec<f64>,
+    weights: Vec<f64>,
+}
+
+impl Scratch {
+    fn new(shape: &Shape) -> Scratch {
+        let l = shape.tokens;
+        Scratch { z: vec![0.0; shape.gates()], logits: vec![0.0; l], adjust: vec![0.0; l], weights: vec![0.0; l] }
+    }
+}
+
+/// 32-bit words of the ChaCha stream one draw takes: `gen::<f64>()` reads one `u64`.
+const WORDS_PER_DRAW: u128 = 2;
+
+/// A copy of `rng` positioned at `word`.
+fn rng_at(rng: &ChaCha12Rng, word: u128) -> ChaCha12Rng {
+    let mut r = rng.clone();
+    r.set_word_pos(word);
+    r
 }
 
 /// Draws an index from the softmax of `logits + adjust` by inverting its cumulative sum;

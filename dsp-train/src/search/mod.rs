@@ -251,7 +251,12 @@ impl Search {
 
     /// The front file of this round: its validated finalists, and for the last round of a
     /// finished search the final policy's optimized and readable forms.
-    pub fn front_file(&self, round: usize, validated: &Validated, finished: Option<&Finished>) -> validation::FrontFile {
+    pub fn front_file(
+        &self,
+        round: usize,
+        validated: &Validated,
+        finished: Option<&Finished>,
+    ) -> validation::FrontFile {
         let row = |kind: &str, expr: &dsp_codegen::Expr, train: f64, validation: f64, chosen: bool| {
             let simple = if self.library.simplifies() { simplify::simplify(expr) } else { expr.clone() };
             validation::FrontRow {
@@ -267,14 +272,16 @@ impl Search {
                 policy: None,
             }
         };
-        let final_kind = finished.map(|f| if f.optimization.as_ref().is_some_and(|o| o.improved) { "optimized" } else { "" });
+        let final_kind =
+            finished.map(|f| if f.optimization.as_ref().is_some_and(|o| o.improved) { "optimized" } else { "" });
         let mut rows: Vec<validation::FrontRow> = validated
             .finalists
             .iter()
             .enumerate()
             .map(|(i, f)| {
                 let kind = if f.on_front { "front" } else { "hall" };
-                let mut r = row(kind, &self.library.expr(&f.tokens), f.train_reward, f.validation, i == validated.chosen);
+                let mut r =
+                    row(kind, &self.library.expr(&f.tokens), f.train_reward, f.validation, i == validated.chosen);
                 // The search's own choice is not the policy written when optimized constants replace it.
                 r.chosen &= final_kind != Some("optimized");
                 r.complexity = f.complexity;
@@ -399,8 +406,10 @@ impl Search {
             observer.stage(Stage::Validation { episodes: v.episodes });
             let mut candidate = found.clone();
             candidate.actions = result.exprs.clone();
-            let validation =
-                (chosen.validation, evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean);
+            let validation = (
+                chosen.validation,
+                evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean,
+            );
             let improved = result.after > found_score && validation.1 > validation.0;
             if improved {
                 policy.actions = result.exprs.clone();
@@ -498,7 +507,12 @@ impl Search {
     /// The readable rewrite of `policy`: simplified, its constants rounded to the fewest
     /// significant digits (1 to 6) whose validation mean stays within 0.1% of the reward range
     /// of `keep` (the policy's own); `None` if no rounding keeps it, or nothing changes.
-    fn readable(&self, policy: &PolicyFile, keep: f64, observer: &dyn Observer) -> Result<Option<Readable>, SearchError> {
+    fn readable(
+        &self,
+        policy: &PolicyFile,
+        keep: f64,
+        observer: &dyn Observer,
+    ) -> Result<Option<Readable>, SearchError> {
         if !self.library.simplifies() {
             return Ok(None);
         }

@@ -67,7 +67,9 @@ pub fn gather(states: &[RunState], complexity: &dyn Fn(&[u8]) -> usize) -> Vec<F
     let found_in = |tokens: &[u8]| {
         states
             .iter()
-            .find(|s| s.front.members.iter().any(|m| m.tokens == tokens) || s.hall.entries.iter().any(|e| e.tokens == tokens))
+            .find(|s| {
+                s.front.members.iter().any(|m| m.tokens == tokens) || s.hall.entries.iter().any(|e| e.tokens == tokens)
+            })
             .map_or(0, |s| s.restart)
     };
     let mut finalists: Vec<Finalist> = front
@@ -116,7 +118,12 @@ pub enum ChooseError {
 /// (and the best finalist), the lowest complexity whose validation mean is at least the best's
 /// less `P` percent of `range`; at equal complexity the higher validation mean. A NaN
 /// validation mean ranks below every number.
-pub fn choose(finalists: Vec<Finalist>, rule: Selection, range: f64, episodes: usize) -> Result<Validated, ChooseError> {
+pub fn choose(
+    finalists: Vec<Finalist>,
+    rule: Selection,
+    range: f64,
+    episodes: usize,
+) -> Result<Validated, ChooseError> {
     let key = |f: &Finalist| if f.validation.is_nan() { f64::NEG_INFINITY } else { f.validation };
     let mut best: Option<usize> = None;
     for (i, f) in finalists.iter().enumerate() {
@@ -273,7 +280,9 @@ pub enum FrontError {
     #[error("{0}")]
     Expression(String),
     /// A multi-action row needs the finished policy's other dimensions.
-    #[error("the row is one dimension of a multi-action policy: the search's policy.json gives the others, and there is none")]
+    #[error(
+        "the row is one dimension of a multi-action policy: the search's policy.json gives the others, and there is none"
+    )]
     NoBase,
     /// The expressions do not make a policy for the environment.
     #[error("{0}")]
