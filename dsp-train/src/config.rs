@@ -37,6 +37,9 @@ pub struct SearchConfig {
     pub learning_rate: f64,
     /// LSTM units.
     pub hidden: usize,
+    /// Priority queue training (the reference code's `pqt`): also train on the best samples
+    /// seen so far; `None` (the default) trains on the batch alone.
+    pub pqt: Option<PriorityQueueTraining>,
     /// The ops and constants the generator samples from.
     pub library: LibraryConfig,
     /// The priors and constraints on sampled expressions.
@@ -64,6 +67,30 @@ pub struct SearchConfig {
     pub checkpoint_every: usize,
     /// Multi-action policies: the anchor, the order of the rounds, fixed dimensions.
     pub anchoring: AnchoringConfig,
+}
+
+/// Priority queue training, as the reference code's `PQTPolicyOptimizer` and `train.py` do it:
+/// each iteration the batch's best sample enters a queue of the `k` best distinct samples seen,
+/// `batch_size` samples are drawn from the queue (uniformly, with replacement), and the loss is
+/// `weight * mean(-log p(queue samples))` minus the entropy bonus on the batch's kept samples,
+/// plus the risk-seeking policy gradient only if `use_pg`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PriorityQueueTraining {
+    /// Capacity of the queue (`pqt_k`, 10).
+    pub k: usize,
+    /// Queue samples per iteration (`pqt_batch_size`, 1).
+    pub batch_size: usize,
+    /// Weight of their negative log-likelihood (`pqt_weight`, 200).
+    pub weight: f64,
+    /// Keep the policy gradient too (`pqt_use_pg`, false).
+    pub use_pg: bool,
+}
+
+impl Default for PriorityQueueTraining {
+    fn default() -> Self {
+        PriorityQueueTraining { k: 10, batch_size: 1, weight: 200.0, use_pg: false }
+    }
 }
 
 /// The tokens the generator samples from (inputs `s1..sn` are always added).
@@ -209,6 +236,7 @@ impl Default for SearchConfig {
             entropy_gamma: 0.85,
             learning_rate: 0.001,
             hidden: 32,
+            pqt: None,
             library: LibraryConfig::default(),
             prior: PriorConfig {
                 uniform_arity: true,
@@ -441,6 +469,17 @@ impl SearchConfig {
         }
         if self.hidden == 0 || self.hidden > 1024 {
             return Err(bad("hidden", "must be 1 to 1024"));
+        }
+        if let Some(q) = &self.pqt {
+            if q.k == 0 || q.k > LIMITS.hall_of_fame {
+                return Err(bad("pqt.k", format!("{}: must be 1 to {}", q.k, LIMITS.hall_of_fame)));
+            }
+            if q.batch_size == 0 || q.batch_size > LIMITS.batch_size {
+                return Err(bad("pqt.batch_size", format!("{}: must be 1 to {}", q.batch_size, LIMITS.batch_size)));
+            }
+            if !(q.weight >= 0.0 && q.weight.is_finite()) {
+                return Err(bad("pqt.weight", "must be a finite number >= 0"));
+            }
         }
         // Constant optimization fits on training seeds too, as many as it has episodes.
         let fit_episodes = if self.constant_optimization.enabled { self.constant_optimization.episodes } else { 0 };

@@ -5,8 +5,9 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Instant;
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha12Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::front::{self, Front};
@@ -98,6 +99,9 @@ pub struct RunState {
     pub hall: HallOfFame,
     /// The best expression at each complexity seen in this run.
     pub front: Front,
+    /// Priority queue training's queue: the best distinct samples seen, best first (empty
+    /// without [`crate::config::PriorityQueueTraining`]).
+    pub queue: Vec<Scored>,
     /// The iteration (counted from 1) in which the front last changed.
     pub front_changed: usize,
     /// Whether the run stopped before its budget because it could not improve
@@ -122,6 +126,7 @@ impl RunState {
             rng,
             hall: HallOfFame::default(),
             front: Front::default(),
+            queue: Vec::new(),
             front_changed: 0,
             stopped_early: false,
             log: Vec::new(),
@@ -389,6 +394,21 @@ fn score_batch<S: Scorer>(
     (outcomes, todo.len())
 }
 
+/// Offers a sample to priority queue training's queue of capacity `k` (best first): a sample
+/// already there is not added twice; in a full queue, a sample enters only if it beats the
+/// lowest, which leaves.
+fn push_queue(queue: &mut Vec<Scored>, k: usize, tokens: &[u8], reward: f64) {
+    if queue.iter().any(|e| e.tokens == tokens) {
+        return;
+    }
+    if queue.len() >= k && queue.last().is_none_or(|lowest| lowest.reward >= reward) {
+        return;
+    }
+    let at = queue.iter().position(|e| e.reward < reward).unwrap_or(queue.len());
+    queue.insert(at, Scored { tokens: tokens.to_vec(), reward });
+    queue.truncate(k);
+}
+
 /// Runs iterations until the budget is spent or the observer asks to stop: one run alone.
 #[allow(clippy::too_many_arguments)]
 pub fn run<S: Scorer>(
@@ -434,7 +454,12 @@ pub fn iterate<S: Scorer>(
     } else {
         f64::NEG_INFINITY
     };
-    let complexities: HashMap<&[u8], usize> = tokens.iter().map(|&t| (t, front::complexity(library, t))).collect();
+    // Simplifying every distinct sample is a few microseconds each: on the pool too.
+    let mut distinct = tokens.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    let complexities: HashMap<&[u8], usize> =
+        distinct.par_iter().map(|&t| (t, front::complexity(library, t))).collect::<Vec<_>>().into_iter().collect();
     let front_bar = |t: &[u8]| state.front.bar(complexities[t]);
     let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, &front_bar, cache);
     let exact: Vec<Option<f64>> =
@@ -458,16 +483,40 @@ pub fn iterate<S: Scorer>(
     let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
     let n_kept = kept.len() as f64;
     let mut grad = vec![0.0; state.generator.params().len()];
+    let policy_gradient = config.pqt.as_ref().is_none_or(|q| q.use_pg);
     for &(i, advantage) in &kept {
         state.generator.accumulate_gradient(
             library,
             prior,
             &batch[i].tokens,
-            advantage / n_kept,
+            if policy_gradient { advantage / n_kept } else { 0.0 },
             config.entropy_weight / n_kept,
             config.entropy_gamma,
             &mut grad,
         );
+    }
+    if let Some(q) = &config.pqt {
+        // The kept samples' best (the first at equal reward) enters the queue.
+        let best_kept = kept.iter().map(|&(i, _)| i).fold(None, |b: Option<usize>, i| match (b, exact[i]) {
+            (Some(j), Some(r)) if exact[j].is_some_and(|rj| rj >= r) => Some(j),
+            (_, Some(_)) => Some(i),
+            (b, None) => b,
+        });
+        if let Some(i) = best_kept {
+            push_queue(&mut state.queue, q.k, &batch[i].tokens, exact[i].unwrap_or(f64::NEG_INFINITY));
+        }
+        for _ in 0..q.batch_size {
+            let pick = state.rng.gen_range(0..state.queue.len());
+            state.generator.accumulate_gradient(
+                library,
+                prior,
+                &state.queue[pick].tokens,
+                q.weight / q.batch_size as f64,
+                0.0,
+                config.entropy_gamma,
+                &mut grad,
+            );
+        }
     }
     let (params, adam) = (state.generator.params_mut(), &mut state.adam);
     adam.step(params, &grad);
@@ -483,12 +532,7 @@ pub fn iterate<S: Scorer>(
     {
         state.stopped_early = true;
     }
-    let unique = {
-        let mut t = tokens.clone();
-        t.sort();
-        t.dedup();
-        t.len()
-    };
+    let unique = distinct.len();
     let quantile = match reward_scale {
         Some((lo, hi)) => lo + threshold * (hi - lo),
         None => threshold,
@@ -664,5 +708,35 @@ mod tests {
         let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 2.0 };
         run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
         assert_eq!((state.iteration, state.stopped_early), (200, false));
+    }
+
+    #[test]
+    fn the_queue_keeps_the_k_best_distinct_samples() {
+        let mut q = Vec::new();
+        push_queue(&mut q, 3, &[1], 1.0);
+        push_queue(&mut q, 3, &[2], 3.0);
+        push_queue(&mut q, 3, &[1], 9.0);
+        assert_eq!(q.iter().map(|e| e.reward).collect::<Vec<_>>(), [3.0, 1.0], "no sample twice");
+        push_queue(&mut q, 3, &[3], 2.0);
+        push_queue(&mut q, 3, &[4], 1.0);
+        assert_eq!(q.len(), 3);
+        assert_eq!(q.last().unwrap().tokens, [1], "a tie with the lowest does not enter");
+        push_queue(&mut q, 3, &[5], 2.5);
+        assert_eq!(q.iter().map(|e| e.tokens[0]).collect::<Vec<_>>(), [2, 5, 3]);
+    }
+
+    #[test]
+    fn priority_queue_training_learns_a_simple_reward() {
+        let mut config = SearchConfig::default();
+        config.budget = 100 * config.batch_size;
+        config.pqt = Some(crate::config::PriorityQueueTraining::default());
+        let library = Library::new(&["add".into(), "mul".into(), "sin".into()], &[1.0], 3).unwrap();
+        let prior = Prior::new(&library, config.prior.clone());
+        let mut state = RunState::new(&config, &library, 0);
+        run(&config, &library, &prior, &CountS2, None, &mut state, &mut RewardCache::new(), &Quiet);
+        let (first, last) = (&state.log[0], state.log.last().unwrap());
+        assert_eq!(state.queue.len(), 10);
+        assert!(state.queue.windows(2).all(|w| w[0].reward >= w[1].reward));
+        assert!(last.mean > first.mean + 1.0, "mean reward {} -> {}", first.mean, last.mean);
     }
 }
