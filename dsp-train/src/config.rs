@@ -114,6 +114,9 @@ pub struct ConstantOptimization {
     /// Objective evaluations CMA-ES may spend. The optimized constants are kept only if they
     /// also do better on the validation episodes ([`ValidationConfig`]).
     pub evaluations: usize,
+    /// How many finalists get their constants fitted under `validation.select = best`: the
+    /// chosen one and the next best on validation; the best result on validation is kept.
+    pub candidates: usize,
 }
 
 /// Validation: the search's finalists (every restart's hall of fame and the complexity front,
@@ -280,7 +283,7 @@ impl Default for LibraryConfig {
 
 impl Default for ConstantOptimization {
     fn default() -> Self {
-        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500 }
+        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500, candidates: 1 }
     }
 }
 
@@ -427,7 +430,7 @@ impl SearchConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         // Counts come from files and flags; beyond these limits a search would not end in any
         // reasonable time, and its buffers would exhaust memory before it started.
-        let limits: [(&str, usize, usize, usize); 11] = [
+        let limits: [(&str, usize, usize, usize); 12] = [
             ("restarts", self.restarts, 1, LIMITS.restarts),
             ("batch_size", self.batch_size, 2, LIMITS.batch_size),
             ("budget", self.budget, 1, LIMITS.budget),
@@ -435,6 +438,7 @@ impl SearchConfig {
             ("evaluation.episodes", self.evaluation.episodes, 1, LIMITS.episodes),
             ("constant_optimization.episodes", self.constant_optimization.episodes, 0, LIMITS.episodes),
             ("constant_optimization.evaluations", self.constant_optimization.evaluations, 0, LIMITS.evaluations),
+            ("constant_optimization.candidates", self.constant_optimization.candidates, 1, LIMITS.hall_of_fame),
             ("validation.episodes", self.validation.episodes, 1, LIMITS.episodes),
             ("early_stop.patience", self.early_stop.patience, 0, LIMITS.budget),
             ("hall_of_fame", self.hall_of_fame, 1, LIMITS.hall_of_fame),

@@ -204,8 +204,9 @@ impl StageProgress {
 pub fn describe(stage: Stage) -> String {
     match stage {
         Stage::HeldOut { episodes } => format!("held-out evaluation of the expression found: {episodes} episodes"),
-        Stage::ConstantOptimization { evaluations, of } => {
-            format!("constant optimization: {evaluations} of at most {of} evaluations")
+        Stage::ConstantOptimization { candidate, of, evaluations, most } => {
+            let which = if of > 1 { format!(" of candidate {candidate}/{of}") } else { String::new() };
+            format!("constant optimization{which}: {evaluations} of at most {most} evaluations")
         }
         Stage::Validation { episodes } => format!("the optimized constants on {episodes} validation episodes"),
         Stage::HeldOutOptimized { episodes } => {
@@ -237,7 +238,7 @@ impl Observer for StageProgress {
         }
         // Off a terminal: a line when a stage starts, and per tenth of the optimization.
         let step = match stage {
-            Stage::ConstantOptimization { evaluations, of } => evaluations * 10 / of.max(1),
+            Stage::ConstantOptimization { evaluations, most, .. } => evaluations * 10 / most.max(1),
             _ => 0,
         };
         let key = (std::mem::discriminant(&stage), step);

@@ -21,7 +21,7 @@ use rayon::prelude::*;
 
 use dsp_codegen::{Evaluation, FloatType, PolicyFile, Provenance};
 
-use crate::config::SearchConfig;
+use crate::config::{SearchConfig, Selection};
 use crate::env::{self, EnvSpec, Registration};
 use crate::evaluate::{EvalError, evaluate, evaluate_hybrid, evaluate_hybrids};
 use crate::hybrid::{Hybrid, Source};
@@ -359,77 +359,72 @@ impl Search {
             Some(v) => v,
             None => self.validate(states, observer)?,
         };
-        let chosen = validated.chosen().clone();
+        let c = &self.config;
+        // The finalists whose constants are fitted: the chosen one, and under `best` the next
+        // best by validation, up to `constant_optimization.candidates`.
+        let mut candidates = vec![validated.chosen];
+        if c.constant_optimization.enabled && c.validation.select == Selection::Best {
+            for i in validated.ranking() {
+                if candidates.len() >= c.constant_optimization.candidates {
+                    break;
+                }
+                if !candidates.contains(&i) {
+                    candidates.push(i);
+                }
+            }
+        }
+        let mut fits = Vec::new();
+        if c.constant_optimization.enabled {
+            for (n, &i) in candidates.iter().enumerate() {
+                let found = self.policy(&validated.finalists[i].tokens).ok_or(SearchError::NotSymbolic)?;
+                let Some(fit) =
+                    self.fit_constants(&found, validated.finalists[i].validation, n, candidates.len(), observer)?
+                else {
+                    return Ok(None);
+                };
+                fits.push((i, fit));
+            }
+        }
+        // The final policy: the best on validation of the chosen finalist as found and every
+        // fit that improved on both its fitting and the validation episodes (the earlier at a tie).
+        let mut winner: Option<usize> = None;
+        let mut final_validation = validated.chosen().validation;
+        for (k, (_, fit)) in fits.iter().enumerate() {
+            if fit.optimized.improved && fit.validation.1 > final_validation {
+                winner = Some(k);
+                final_validation = fit.validation.1;
+            }
+        }
+        let source = winner.map_or(validated.chosen, |k| fits[k].0);
+        let chosen = validated.finalists[source].clone();
         let restart = chosen.restart;
         let best = Scored { tokens: chosen.tokens.clone(), reward: chosen.train_reward };
         let found = self.policy(&best.tokens).ok_or(SearchError::NotSymbolic)?;
-        let c = &self.config;
+        // The fit reported: the winner's, or the chosen finalist's when none won.
+        let fit = winner.map(|k| &fits[k].1).or_else(|| fits.first().map(|(_, f)| f));
+        let mut policy = found.clone();
+        if let Some(k) = winner {
+            policy.actions = fits[k].1.optimized.exprs.clone();
+        }
         let heldout = |p: &PolicyFile| {
             evaluate(p, &self.registration, c.evaluation.first_seed, c.evaluation.episodes, FloatType::F64)
                 .map_err(SearchError::from)
         };
         let episodes = c.evaluation.episodes;
-        observer.stage(Stage::HeldOut { episodes });
-        let before = heldout(&found)?;
-        let mut policy = found.clone();
-        let mut optimization = None;
-        let mut simplified = Vec::new();
-        if c.constant_optimization.enabled {
-            // Constants are fitted on the simplified expressions (like terms collected, so each
-            // coefficient is one parameter), all dimensions at once, on more episodes than
-            // training used; the result replaces the found policy only if it does better on
-            // those episodes and on as many validation episodes again (fitted constants can
-            // overfit the episodes they were fitted on: MountainCar lost 1.6 held-out points
-            // that way before this check).
-            let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64).map(|i| c.train_seed + i).collect();
-            let found_score = constants::mean_return_on(&found, &self.registration, &seeds);
-            let mut start = found.clone();
-            if ["add", "sub", "mul"].iter().all(|op| self.library.names().iter().any(|n| n == op)) {
-                for e in &mut start.actions {
-                    *e = simplify::simplify(e);
-                    simplified.push(dsp_codegen::infix::print(e));
-                }
-            }
-            let dims: Vec<usize> = (0..start.actions.len()).collect();
-            let of = c.constant_optimization.evaluations;
-            if observer.should_stop() {
-                return Ok(None);
-            }
-            observer.stage(Stage::ConstantOptimization { evaluations: 0, of });
-            let progress = |evaluations: usize| {
-                observer.stage(Stage::ConstantOptimization { evaluations, of });
-                !observer.should_stop()
-            };
-            let result = constants::optimize(&start, &dims, &self.registration, &seeds, of, c.seed, &progress)?;
-            let Some(result) = result else { return Ok(None) };
-            let v = &c.validation;
-            observer.stage(Stage::Validation { episodes: v.episodes });
-            let mut candidate = found.clone();
-            candidate.actions = result.exprs.clone();
-            let validation = (
-                chosen.validation,
-                evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean,
-            );
-            let improved = result.after > found_score && validation.1 > validation.0;
-            if improved {
-                policy.actions = result.exprs.clone();
-            }
-            optimization = Some((constants::Optimized { before: found_score, improved, ..result }, validation));
-        }
         if observer.should_stop() {
             return Ok(None);
         }
-        let improved = optimization.as_ref().is_some_and(|(o, _)| o.improved);
+        observer.stage(Stage::HeldOut { episodes });
+        let before = heldout(&found)?;
+        let improved = winner.is_some();
         let after = if improved {
             observer.stage(Stage::HeldOutOptimized { episodes });
             heldout(&policy)?
         } else {
             before
         };
-        let final_validation = match &optimization {
-            Some((o, validation)) if o.improved => validation.1,
-            _ => chosen.validation,
-        };
+        let simplified = fit.map(|f| f.simplified.clone()).unwrap_or_default();
+        let optimization = fit.map(|f| (constants::Optimized { improved, ..f.optimized.clone() }, f.validation));
         if observer.should_stop() {
             return Ok(None);
         }
@@ -480,6 +475,21 @@ impl Search {
                     "improved": o.improved,
                 }),
             );
+            if fits.len() > 1 {
+                extra.insert(
+                    "constant_optimization_candidates".into(),
+                    fits.iter()
+                        .map(|(i, f)| {
+                            serde_json::json!({
+                                "expression": dsp_codegen::infix::print(&self.library.expr(&validated.finalists[*i].tokens)),
+                                "validation_before": f.validation.0,
+                                "validation_after": f.validation.1,
+                                "improved": f.optimized.improved,
+                            })
+                        })
+                        .collect(),
+                );
+            }
         }
         let optimization = optimization.map(|(o, _)| o);
         policy.provenance = Some(Provenance {
@@ -501,6 +511,61 @@ impl Search {
             validated,
             final_validation,
             readable,
+        }))
+    }
+
+    /// Constant optimization of `found` (validation mean `validation`, candidate `n` of
+    /// `of`): the expressions simplified, their constants fitted by CMA-ES on the fitting
+    /// episodes, the result scored on the validation episodes; `None` if the observer stopped
+    /// it. `optimized.improved` says whether it beat `found` on the fitting episodes.
+    fn fit_constants(
+        &self,
+        found: &PolicyFile,
+        validation: f64,
+        n: usize,
+        of: usize,
+        observer: &dyn Observer,
+    ) -> Result<Option<Fit>, SearchError> {
+        // Constants are fitted on the simplified expressions (like terms collected, so each
+        // coefficient is one parameter), all dimensions at once, on more episodes than
+        // training used; the result counts only if it does better on those episodes and on
+        // the validation episodes (fitted constants can overfit the episodes they were fitted
+        // on: MountainCar lost 1.6 held-out points that way before this check).
+        let c = &self.config;
+        let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64).map(|i| c.train_seed + i).collect();
+        let found_score = constants::mean_return_on(found, &self.registration, &seeds);
+        let mut start = found.clone();
+        let mut simplified = Vec::new();
+        if self.library.simplifies() {
+            for e in &mut start.actions {
+                *e = simplify::simplify(e);
+                simplified.push(dsp_codegen::infix::print(e));
+            }
+        }
+        let dims: Vec<usize> = (0..start.actions.len()).collect();
+        let evaluations = c.constant_optimization.evaluations;
+        if observer.should_stop() {
+            return Ok(None);
+        }
+        let stage =
+            |done: usize| Stage::ConstantOptimization { candidate: n + 1, of, evaluations: done, most: evaluations };
+        observer.stage(stage(0));
+        let progress = |done: usize| {
+            observer.stage(stage(done));
+            !observer.should_stop()
+        };
+        let result = constants::optimize(&start, &dims, &self.registration, &seeds, evaluations, c.seed, &progress)?;
+        let Some(result) = result else { return Ok(None) };
+        let v = &c.validation;
+        observer.stage(Stage::Validation { episodes: v.episodes });
+        let mut candidate = found.clone();
+        candidate.actions = result.exprs.clone();
+        let after = evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean;
+        let improved = result.after > found_score && after > validation;
+        Ok(Some(Fit {
+            optimized: constants::Optimized { before: found_score, improved, ..result },
+            validation: (validation, after),
+            simplified,
         }))
     }
 
@@ -538,6 +603,16 @@ impl Search {
         }
         Ok(None)
     }
+}
+
+/// One candidate's constant optimization.
+struct Fit {
+    /// What CMA-ES did; `improved`: better on the fitting and the validation episodes.
+    optimized: constants::Optimized,
+    /// The validation means before and after.
+    validation: (f64, f64),
+    /// The simplified expressions the fit started from (empty if the library cannot simplify).
+    simplified: Vec<String>,
 }
 
 /// A policy's readable rewrite: simplified, constants rounded.

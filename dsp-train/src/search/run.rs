@@ -164,12 +164,17 @@ pub enum Stage {
         /// How many held-out episodes.
         episodes: usize,
     },
-    /// Constant optimization: objective evaluations done of the most it may spend.
+    /// Constant optimization of candidate `candidate` of `of`: objective evaluations done of
+    /// the most it may spend.
     ConstantOptimization {
+        /// The candidate, from 1.
+        candidate: usize,
+        /// How many candidates are fitted.
+        of: usize,
         /// Objective evaluations done.
         evaluations: usize,
         /// The most it may spend (the configured `evaluations`).
-        of: usize,
+        most: usize,
     },
     /// The optimized constants checked on validation episodes.
     Validation {

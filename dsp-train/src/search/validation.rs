@@ -54,6 +54,22 @@ impl Validated {
         &self.finalists[self.chosen]
     }
 
+    /// Every finalist's index, best first by `best`'s order: validation mean, then lower
+    /// complexity, then higher training reward, then the earlier.
+    pub fn ranking(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.finalists.len()).collect();
+        let key = |f: &Finalist| if f.validation.is_nan() { f64::NEG_INFINITY } else { f.validation };
+        order.sort_by(|&a, &b| {
+            let (fa, fb) = (&self.finalists[a], &self.finalists[b]);
+            key(fb)
+                .total_cmp(&key(fa))
+                .then(fa.complexity.cmp(&fb.complexity))
+                .then(fb.train_reward.total_cmp(&fa.train_reward))
+                .then(a.cmp(&b))
+        });
+        order
+    }
+
     /// The front's members, by complexity.
     pub fn front(&self) -> impl Iterator<Item = (usize, &Finalist)> {
         self.finalists.iter().enumerate().filter(|(_, f)| f.on_front)
