@@ -160,7 +160,7 @@ pub fn run(env_id: &str) -> Result<Figures, BenchError> {
         None => None,
     };
     let plan = Plan::new(&spec, &config.anchoring, anchor)?;
-    let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan };
+    let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan, remote: None };
     let search = rounds.round(0, &[])?;
     let mut states = search.initial_states();
     let start = Instant::now();

@@ -41,6 +41,26 @@ enum Command {
     Front(cli::front::FrontArgs),
 }
 
+/// `search`, on every rank under MPI: rank 0 searches, the others score for it.
+#[cfg(feature = "mpi")]
+fn search(args: cli::search::SearchArgs) -> cli::CommandResult {
+    let mpi = cli::mpi::Mpi::initialize()?;
+    let (rank, _) = mpi.rank_and_size();
+    if rank > 0 {
+        cli::mpi::worker(&args.pool()?);
+        return Ok(cli::Outcome::Done);
+    }
+    // MPI is finalized after the search, once the workers have been told to stop.
+    let result = cli::search::run(args);
+    drop(mpi);
+    result
+}
+
+#[cfg(not(feature = "mpi"))]
+fn search(args: cli::search::SearchArgs) -> cli::CommandResult {
+    cli::search::run(args)
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -52,7 +72,7 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
-        Command::Search(a) => cli::search::run(a),
+        Command::Search(a) => search(a),
         Command::Eval(a) => cli::eval::eval(a),
         Command::Rollout(a) => cli::eval::rollout(a),
         Command::Envs => cli::envs::run(),

@@ -185,7 +185,7 @@ fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
     let anchor_only = evaluate_hybrid(&plan.start, &registration, 0, 50).unwrap();
     assert!(anchor_only.mean < -1e-3, "the anchor is not optimal: {}", anchor_only.mean);
 
-    let rounds = Rounds { registration, spec, config, plan };
+    let rounds = Rounds { registration, spec, config, plan, remote: None };
     let mut host = Rounds2 { heldout: Vec::new() };
     let Outcome::Finished(finished) = rounds.run(Vec::new(), &mut host).unwrap() else {
         panic!("two symbolic rounds end in a finished policy");

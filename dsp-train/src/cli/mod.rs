@@ -23,6 +23,8 @@ pub mod envs;
 pub mod eval;
 pub mod files;
 pub mod front;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 pub mod progress;
 pub mod search;
 pub mod signals;

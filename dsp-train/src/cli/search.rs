@@ -79,6 +79,14 @@ fn parse_selection(text: &str) -> Result<Selection, String> {
     text.parse()
 }
 
+#[cfg(feature = "mpi")]
+impl SearchArgs {
+    /// The worker thread pool `--threads` asks for.
+    pub fn pool(&self) -> Result<rayon::ThreadPool, Failure> {
+        thread_pool(self.threads)
+    }
+}
+
 fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
     let threads = match threads {
         Some(0) => return Err("--threads 0: give at least 1, or leave it out for one thread per core".into()),
@@ -280,7 +288,13 @@ pub fn run(args: SearchArgs) -> CommandResult {
     }
     let stop = StopRequest::install()?;
 
-    let rounds = Rounds { registration, spec: spec.clone(), config, plan };
+    // With MPI, the other ranks score with this one (docs/mpi.md).
+    #[cfg(feature = "mpi")]
+    let remote = super::mpi::MpiRemote::start(&spec.qualified_id(), &config, &anchor_text)?
+        .map(|r| r as Arc<dyn dsp_train::search::run::Remote>);
+    #[cfg(not(feature = "mpi"))]
+    let remote = None;
+    let rounds = Rounds { registration, spec: spec.clone(), config, plan, remote };
     let mut host = CliHost { out, fingerprint, resuming, stop, rounds: n_rounds, progress: None, stages: None };
     // Threads are how the search runs, not what it finds: they are not part of the config.
     let outcome = pool.install(|| rounds.run(records, &mut host));

@@ -113,6 +113,7 @@ pub struct Search {
     pub dim: usize,
     prior: Prior,
     reward: RewardFunction,
+    remote: Option<std::sync::Arc<dyn run::Remote>>,
 }
 
 impl Search {
@@ -158,7 +159,18 @@ impl Search {
         let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)?;
         let prior = Prior::new(&library, config.prior.clone());
         let reward = RewardFunction::new(registration, library.clone(), &frame, dim, config.train_seeds());
-        Ok(Search { config, registration, spec, library, frame, dim, prior, reward })
+        Ok(Search { config, registration, spec, library, frame, dim, prior, reward, remote: None })
+    }
+
+    /// The search with batches scored by `remote`'s processes too.
+    pub fn with_remote(mut self, remote: Option<std::sync::Arc<dyn run::Remote>>) -> Search {
+        self.remote = remote;
+        self
+    }
+
+    /// The reward function candidates are scored by.
+    pub fn scorer(&self) -> &RewardFunction {
+        &self.reward
     }
 
     /// The frame with `tokens` as the searched dimension.
@@ -187,7 +199,7 @@ impl Search {
                 break;
             }
             active.into_par_iter().for_each(|(state, cache)| {
-                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, cache);
+                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, cache, self.remote.as_deref());
                 observer.iteration(state, &self.library);
                 if state.iteration % c.checkpoint_every == 0 {
                     observer.checkpoint(state);

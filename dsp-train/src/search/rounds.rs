@@ -13,7 +13,7 @@ use std::time::Instant;
 use dsp_codegen::PolicyFile;
 
 use super::anchoring::{Plan, RoundRecord, RoundValidation};
-use super::run::{Observer, RunState, Scored};
+use super::run::{Observer, Remote, RunState, Scored};
 use super::validation::FrontFile;
 use super::{Finished, RoundResult, Search, SearchError, evaluation_of};
 use crate::config::SearchConfig;
@@ -79,6 +79,8 @@ pub struct Rounds {
     pub config: SearchConfig,
     /// Which dimension each round searches, and what the others start as.
     pub plan: Plan,
+    /// Other processes that score with this one (MPI ranks); `None` alone.
+    pub remote: Option<std::sync::Arc<dyn Remote>>,
 }
 
 impl Rounds {
@@ -86,7 +88,7 @@ impl Rounds {
     pub fn round(&self, k: usize, done: &[RoundRecord]) -> Result<Search, SearchError> {
         let dim = *self.plan.rounds.get(k).ok_or(SearchError::NoSuchRound(k + 1))?;
         let frame = self.plan.after(&done[..k.min(done.len())])?;
-        Search::round(self.registration, self.config.clone(), frame, dim)
+        Ok(Search::round(self.registration, self.config.clone(), frame, dim)?.with_remote(self.remote.clone()))
     }
 
     /// Runs (or continues) the search whose finished rounds are `records`.
@@ -119,6 +121,9 @@ impl Rounds {
             let started = Instant::now();
             let iterations_before: usize = states.iter().map(|s| s.iteration).sum();
             host.round_started(k, n, &search, &states);
+            if let Some(remote) = &self.remote {
+                remote.start_round(k, &records[..k.min(records.len())]).map_err(SearchError::Host)?;
+            }
             search.run(&mut states, &*host);
             host.runs_ended(k, &search, &states)?;
             let best = search.best(&states).map(|(_, best)| best);

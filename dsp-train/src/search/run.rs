@@ -232,7 +232,7 @@ pub fn risk_seeking_selection(rewards: &[f64], epsilon: f64) -> (f64, Vec<(usize
 
 /// What scoring an expression established: its reward, or only that the reward is below a
 /// bound (the evaluation stopped once the bound fell under the threshold that mattered).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Outcome {
     /// The reward, computed over every training episode.
     Exact(f64),
@@ -318,6 +318,66 @@ fn load(bits: &AtomicU64) -> f64 {
     f64::from_bits(bits.load(Ordering::Relaxed))
 }
 
+/// A batch being scored: the distinct expressions still to score (tokens, multiplicity in the
+/// batch, the front's bar at their complexity), taken from a shared queue by this process's
+/// threads and by a [`Remote`]'s processes, with the screening threshold they share.
+pub struct Job<'a> {
+    todo: &'a [(&'a [u8], usize, f64)],
+    threshold: Mutex<Threshold>,
+    current: AtomicU64,
+    next: AtomicUsize,
+    results: Vec<Mutex<Option<Outcome>>>,
+}
+
+impl Job<'_> {
+    /// The next `n` items (fewer at the end) to score; `None` once every item is taken.
+    pub fn take(&self, n: usize) -> Option<std::ops::Range<usize>> {
+        let start = self.next.fetch_add(n, Ordering::Relaxed);
+        (start < self.todo.len()).then(|| start..(start + n).min(self.todo.len()))
+    }
+
+    /// Item `i`: its tokens and its own cap on the threshold.
+    pub fn item(&self, i: usize) -> (&[u8], f64) {
+        (self.todo[i].0, self.todo[i].2)
+    }
+
+    /// The screening threshold for an item with cap `cap`, as it stands.
+    pub fn threshold(&self, cap: f64) -> f64 {
+        load(&self.current).min(cap)
+    }
+
+    /// The threshold before any cap: what a remote process screens a chunk against.
+    pub fn shared_threshold(&self) -> f64 {
+        load(&self.current)
+    }
+
+    /// Records item `i`'s outcome, raising the shared threshold with an exact reward.
+    pub fn complete(&self, i: usize, outcome: Outcome) {
+        if let Outcome::Exact(r) = outcome {
+            // Stored under the lock: the k-th largest only rises as rewards are added, and
+            // storing in lock order keeps the shared value rising too.
+            let mut t = self.threshold.lock().unwrap_or_else(|e| e.into_inner());
+            let raised = t.add(r, self.todo[i].1);
+            self.current.store(raised.to_bits(), Ordering::Relaxed);
+        }
+        *self.results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(outcome);
+    }
+}
+
+/// Other processes that score a batch's expressions beside this one's threads (MPI ranks,
+/// with the `mpi` feature of the binary). Exact rewards are a pure function of the
+/// expression, so which process scores what changes no result.
+pub trait Remote: Sync + Send {
+    /// Takes chunks of `job` ([`Job::take`]) for the other processes and records their
+    /// outcomes ([`Job::complete`]) until none is left; returns once every chunk it took has
+    /// come back. Runs on a thread of its own while this process's threads score too.
+    fn serve(&self, job: &Job<'_>);
+
+    /// Round `k` (from 0) is about to be scored, after the finished rounds `records`: the
+    /// other processes set up its reward function.
+    fn start_round(&self, k: usize, records: &[super::anchoring::RoundRecord]) -> Result<(), String>;
+}
+
 /// Scores a batch: every sample gets its exact reward, or a bound proving it is below the
 /// batch's quantile, the hall of fame's bar and its own `cap` (the front's bar at its
 /// complexity). Returns the outcomes (by sample) and how many expressions were scored.
@@ -331,6 +391,7 @@ fn score_batch<S: Scorer>(
     hall_bar: f64,
     cap: &(dyn Fn(&[u8]) -> f64 + Sync),
     cache: &mut RewardCache,
+    remote: Option<&dyn Remote>,
 ) -> (Vec<Outcome>, usize) {
     // Distinct expressions with their multiplicities, most frequent first: frequent samples
     // are the likely good ones, and scoring them first raises the threshold early.
@@ -363,33 +424,34 @@ fn score_batch<S: Scorer>(
             Some(Outcome::Below(b)) => *b >= start.min(*cap),
         })
         .collect();
-    let threshold = Mutex::new(threshold);
-    let current = AtomicU64::new(start.to_bits());
-    let next = AtomicUsize::new(0);
-    let results: Vec<Mutex<Option<Outcome>>> = todo.iter().map(|_| Mutex::new(None)).collect();
+    let job = Job {
+        todo: &todo,
+        threshold: Mutex::new(threshold),
+        current: AtomicU64::new(start.to_bits()),
+        next: AtomicUsize::new(0),
+        results: todo.iter().map(|_| Mutex::new(None)).collect(),
+    };
     let workers = rayon::current_num_threads().min(todo.len());
-    rayon::scope(|scope| {
-        for _ in 0..workers {
-            scope.spawn(|_| {
-                let mut worker = scorer.worker();
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(tokens, count, cap)) = todo.get(i) else {
-                        break;
-                    };
-                    let outcome = scorer.score(&mut worker, tokens, &|| load(&current).min(cap));
-                    if let Outcome::Exact(r) = outcome {
-                        // Stored under the lock: the k-th largest only rises as rewards are
-                        // added, and storing in lock order keeps the shared value rising too.
-                        let mut t = threshold.lock().unwrap_or_else(|e| e.into_inner());
-                        let raised = t.add(r, count);
-                        current.store(raised.to_bits(), Ordering::Relaxed);
-                    }
-                    *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(outcome);
-                }
-            });
+    std::thread::scope(|threads| {
+        // Other processes take chunks of the same queue, from a thread of their own.
+        if let Some(remote) = remote {
+            threads.spawn(|| remote.serve(&job));
         }
+        rayon::scope(|scope| {
+            for _ in 0..workers {
+                scope.spawn(|_| {
+                    let mut worker = scorer.worker();
+                    while let Some(range) = job.take(1) {
+                        let i = range.start;
+                        let (tokens, _, cap) = todo[i];
+                        let outcome = scorer.score(&mut worker, tokens, &|| job.threshold(cap));
+                        job.complete(i, outcome);
+                    }
+                });
+            }
+        });
     });
+    let results = job.results;
     for ((tokens, _, _), result) in todo.iter().zip(results) {
         if let Some(outcome) = result.into_inner().unwrap_or_else(|e| e.into_inner()) {
             cache.scores.insert(tokens.to_vec(), outcome);
@@ -427,7 +489,7 @@ pub fn run<S: Scorer>(
     observer: &dyn Observer,
 ) {
     while !state.is_done(config) && !observer.should_stop() {
-        iterate(config, library, prior, reward, reward_scale, state, cache);
+        iterate(config, library, prior, reward, reward_scale, state, cache, None);
         observer.iteration(state, library);
         if state.iteration % config.checkpoint_every == 0 {
             observer.checkpoint(state);
@@ -436,7 +498,8 @@ pub fn run<S: Scorer>(
     observer.checkpoint(state);
 }
 
-/// One iteration: sample a batch, score it, take one gradient step, log it.
+/// One iteration: sample a batch, score it (with `remote`'s processes too, if given), take one
+/// gradient step, log it.
 #[allow(clippy::too_many_arguments)]
 pub fn iterate<S: Scorer>(
     config: &SearchConfig,
@@ -446,6 +509,7 @@ pub fn iterate<S: Scorer>(
     reward_scale: Option<(f64, f64)>,
     state: &mut RunState,
     cache: &mut RewardCache,
+    remote: Option<&dyn Remote>,
 ) {
     let start = Instant::now();
     let spent = state.log.last().map_or(0.0, |l| l.seconds);
@@ -466,7 +530,7 @@ pub fn iterate<S: Scorer>(
     let complexities: HashMap<&[u8], usize> =
         distinct.par_iter().map(|&t| (t, front::complexity(library, t))).collect::<Vec<_>>().into_iter().collect();
     let front_bar = |t: &[u8]| state.front.bar(complexities[t]);
-    let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, &front_bar, cache);
+    let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, &front_bar, cache, remote);
     let exact: Vec<Option<f64>> =
         outcomes.iter().map(|o| if let Outcome::Exact(r) = o { Some(*r) } else { None }).collect();
     let mut front_changed = false;
