@@ -47,6 +47,7 @@ fn search(args: cli::search::SearchArgs) -> cli::CommandResult {
     let mpi = cli::mpi::Mpi::initialize()?;
     let (rank, _) = mpi.rank_and_size();
     if rank > 0 {
+        cli::signals::ignore_in_worker()?;
         cli::mpi::worker(&args.pool()?);
         return Ok(cli::Outcome::Done);
     }

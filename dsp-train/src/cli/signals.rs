@@ -60,6 +60,19 @@ impl StopRequest {
     }
 }
 
+/// For an MPI worker rank: SIGINT, SIGTERM and SIGHUP are noted and otherwise ignored, so that
+/// the worker goes on scoring until rank 0, which got the same signal, has written what it
+/// has and tells it to stop.
+#[cfg(feature = "mpi")]
+pub fn ignore_in_worker() -> Result<(), String> {
+    let noted = Arc::new(AtomicBool::new(false));
+    for signal in [SIGINT, SIGTERM, SIGHUP] {
+        signal_hook::flag::register(signal, Arc::clone(&noted))
+            .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+    }
+    Ok(())
+}
+
 /// The exit status of a process stopped by `signal`: 128 + its number, as shells report it
 /// (130 after Ctrl-C).
 pub fn exit_status(signal: i32) -> u8 {
