@@ -1,8 +1,12 @@
 //! The command line, end to end: a short seeded search, evaluation, rollout, resume and
 //! interruption, determinism across thread counts, and every error path as one line.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+use common::timeless;
 
 fn dsp_train(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_dsp-train")).args(args).output().unwrap()
@@ -39,14 +43,6 @@ fn search(dir: &Path, out: &str, extra: &[&str]) -> Output {
     dsp_train(&args)
 }
 
-/// policy.json without the provenance fields that record when and how long.
-fn timeless(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap();
-    text.lines()
-        .filter(|l| !l.contains("\"wall_seconds\"") && !l.contains("\"created_unix\""))
-        .collect::<Vec<_>>()
-        .join("\n")
-}
 
 #[test]
 fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {

@@ -2,8 +2,12 @@
 //! policy with one process or several, each of any thread count. Needs `mpirun` (Open MPI).
 #![cfg(feature = "mpi")]
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
+
+use common::timeless;
 
 const CONFIG: &str = r#"{"budget": 600, "restarts": 2, "evaluation": {"episodes": 20},
     "validation": {"episodes": 20}, "constant_optimization": {"episodes": 5, "evaluations": 40}}"#;
@@ -39,14 +43,6 @@ fn search(dir: &Path, out: &str, ranks: Option<usize>, threads: usize) -> Output
     command.args(args).output().unwrap()
 }
 
-/// policy.json without the provenance fields that record when and how long.
-fn timeless(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap();
-    text.lines()
-        .filter(|l| !l.contains("\"wall_seconds\"") && !l.contains("\"created_unix\""))
-        .collect::<Vec<_>>()
-        .join("\n")
-}
 
 #[test]
 fn the_policy_does_not_depend_on_the_number_of_processes() {
