@@ -43,7 +43,6 @@ fn search(dir: &Path, out: &str, extra: &[&str]) -> Output {
     dsp_train(&args)
 }
 
-
 #[test]
 fn a_short_search_writes_everything_and_its_policy_evaluates_and_compiles() {
     let dir = tempfile::tempdir().unwrap();

@@ -43,7 +43,6 @@ fn search(dir: &Path, out: &str, ranks: Option<usize>, threads: usize) -> Output
     command.args(args).output().unwrap()
 }
 
-
 #[test]
 fn the_policy_does_not_depend_on_the_number_of_processes() {
     let dir = tempfile::tempdir().unwrap();

@@ -17,8 +17,8 @@
 
 use std::collections::VecDeque;
 use std::ops::Range;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicI32, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mpi::Threading;
@@ -145,11 +145,16 @@ impl Remote for MpiRemote {
         let world = SimpleCommunicator::world();
         // A tag per batch: restarts score their batches at the same time.
         let tag = 1 + self.next_tag.fetch_add(1, Ordering::Relaxed) % 30_000;
+        // At least a worker's threads' worth, and few enough messages that cheap expressions
+        // (a Pendulum episode takes microseconds) are not all round trips: about eight chunks
+        // per rank and batch.
+        let ranks = self.workers.len() + 1;
+        let chunk = self.chunk.max(job.len() / (8 * ranks));
         let mut in_flight: Vec<VecDeque<(Range<usize>, Instant)>> = vec![VecDeque::new(); self.workers.len()];
         loop {
             for (slot, &w) in in_flight.iter_mut().zip(&self.workers) {
                 while slot.len() < IN_FLIGHT {
-                    let Some(range) = job.take(self.chunk) else { break };
+                    let Some(range) = job.take(chunk) else { break };
                     let items = range
                         .clone()
                         .map(|i| {
@@ -224,6 +229,7 @@ pub fn worker(pool: &rayon::ThreadPool) {
     let root = world.process_at_rank(0);
     let mut rounds: Option<Rounds> = None;
     let mut search = None;
+    let mut workers = Vec::new();
     loop {
         let (bytes, status) = root.receive_vec::<u8>();
         let message: ToWorker = match postcard::from_bytes(&bytes) {
@@ -242,23 +248,36 @@ pub fn worker(pool: &rayon::ThreadPool) {
                     Err(e) => abort(&world, &format!("round {}: the records do not decode: {e}", k + 1)),
                 };
                 match r.round(k, &records) {
-                    Ok(s) => search = Some(s),
+                    Ok(s) => {
+                        search = Some(s);
+                        workers.clear();
+                    }
                     Err(e) => abort(&world, &format!("round {}: {e}", k + 1)),
                 }
             }
             ToWorker::Work { threshold, items } => {
                 let Some(s) = &search else { abort(&world, "work before a round") };
                 let scorer = s.scorer();
-                let outcomes: Vec<Outcome> = pool.install(|| {
-                    items
-                        .par_iter()
-                        .with_max_len(1)
-                        .map_init(
-                            || scorer.worker(),
-                            |w, (tokens, cap)| scorer.score(w, tokens, &|| threshold.min(*cap)),
-                        )
-                        .collect()
+                // One set of environments per thread for the whole round: making them costs
+                // more than scoring a cheap expression (and loads models, for Bullet).
+                if workers.is_empty() {
+                    workers = (0..pool.current_num_threads()).map(|_| scorer.worker()).collect();
+                }
+                let next = AtomicUsize::new(0);
+                let results: Vec<Mutex<Option<Outcome>>> = items.iter().map(|_| Mutex::new(None)).collect();
+                pool.install(|| {
+                    workers.par_iter_mut().for_each(|w| {
+                        loop {
+                            let i = next.fetch_add(1, Ordering::Relaxed);
+                            let Some((tokens, cap)) = items.get(i) else { break };
+                            let outcome = scorer.score(w, tokens, &|| threshold.min(*cap));
+                            *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(outcome);
+                        }
+                    })
                 });
+                // Every item was taken by some thread, so every result is there.
+                let outcomes: Vec<Outcome> =
+                    results.into_iter().filter_map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
                 let bytes = postcard::to_stdvec(&outcomes).unwrap_or_default();
                 root.send_with_tag(&bytes[..], status.tag());
             }

@@ -336,6 +336,16 @@ impl Job<'_> {
         (start < self.todo.len()).then(|| start..(start + n).min(self.todo.len()))
     }
 
+    /// How many items the batch has to score.
+    pub fn len(&self) -> usize {
+        self.todo.len()
+    }
+
+    /// Whether the batch has nothing to score.
+    pub fn is_empty(&self) -> bool {
+        self.todo.is_empty()
+    }
+
     /// Item `i`: its tokens and its own cap on the threshold.
     pub fn item(&self, i: usize) -> (&[u8], f64) {
         (self.todo[i].0, self.todo[i].2)
