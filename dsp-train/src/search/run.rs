@@ -755,7 +755,7 @@ mod tests {
         for m in &state.front.members {
             assert_eq!(m.complexity, m.tokens.len());
             assert_eq!(m.reward, best[&m.complexity], "complexity {}", m.complexity);
-            assert!(m.reward <= ((m.complexity + 1) / 2) as f64);
+            assert!(m.reward <= m.complexity.div_ceil(2) as f64);
         }
         // The optimum itself at the short even lengths: L/2 leaves, all s2, under one unary op
         // (sin(s2/s2), exp(s2/(s2/s2)), ...). The prior's constraints rule out the all-binary
