@@ -94,7 +94,12 @@ pub fn divisions(library: &Library, tokens: &[u8]) -> usize {
 
 /// How complex an expression of `library` tokens is: its tokens after simplification.
 pub fn complexity(library: &Library, tokens: &[u8]) -> usize {
-    if library.simplifies() { simplify::simplify(&library.expr(tokens)).terms().len() } else { tokens.len() }
+    readable(library, &library.expr(tokens)).terms().len()
+}
+
+/// `expr` as its complexity counts it: simplified, if the library can simplify.
+pub fn readable(library: &Library, expr: &dsp_codegen::Expr) -> dsp_codegen::Expr {
+    if library.simplifies() { simplify::simplify(expr) } else { expr.clone() }
 }
 
 #[cfg(test)]

@@ -270,7 +270,7 @@ impl Search {
         finished: Option<&Finished>,
     ) -> validation::FrontFile {
         let row = |kind: &str, expr: &dsp_codegen::Expr, train: f64, validation: f64, chosen: bool| {
-            let simple = if self.library.simplifies() { simplify::simplify(expr) } else { expr.clone() };
+            let simple = front::readable(&self.library, expr);
             validation::FrontRow {
                 kind: kind.to_string(),
                 complexity: simple.terms().len(),
@@ -296,7 +296,6 @@ impl Search {
                     row(kind, &self.library.expr(&f.tokens), f.train_reward, f.validation, i == validated.chosen);
                 // The search's own choice is not the policy written when optimized constants replace it.
                 r.chosen &= final_kind != Some("optimized");
-                r.complexity = f.complexity;
                 r
             })
             .collect();
