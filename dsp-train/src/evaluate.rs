@@ -3,11 +3,16 @@
 
 use dsp_codegen::{FloatType, PolicyFile};
 use dsp_runtime::{Policy, Precision};
+use std::ops::Range;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use rayon::prelude::*;
 
 use crate::anchor::AnchorError;
-use crate::env::{Env, EnvError, Registration};
+use crate::env::{Env, EnvError, EnvSpec, Registration};
 use crate::hybrid::{Assembly, Hybrid};
+use crate::remote::Remote;
 use crate::rollout::{Episode, ReturnStats, RuntimeController, run_episode};
 
 /// Why a policy cannot be evaluated in an environment.
@@ -50,16 +55,21 @@ pub enum EvalError {
 
 /// Checks that `policy` fits the environment: observation size and action dimensions.
 pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<(), EvalError> {
-    check_sizes(policy.observation_size, policy.action_bounds.len(), registration).map(|_| ())
+    make_fitting(policy.observation_size, policy.action_bounds.len(), registration).map(|_| ())
 }
 
 /// The environment, if a policy reading `inputs` values and writing `actions` fits it.
-fn check_sizes(inputs: usize, actions: usize, registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
+fn make_fitting(inputs: usize, actions: usize, registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
     let env = registration.make().ok_or_else(|| EnvError::NeedsFeature {
         id: registration.qualified_id(),
         feature: registration.feature.unwrap_or("?"),
     })?;
-    let spec = env.spec();
+    check_sizes(inputs, actions, registration, env.spec())?;
+    Ok(env)
+}
+
+/// Whether a policy reading `inputs` values and writing `actions` fits `spec`.
+fn check_sizes(inputs: usize, actions: usize, registration: &Registration, spec: &EnvSpec) -> Result<(), EvalError> {
     if inputs != spec.observation_size || actions != spec.action_size() {
         return Err(EvalError::DoesNotFit {
             inputs,
@@ -69,7 +79,7 @@ fn check_sizes(inputs: usize, actions: usize, registration: &Registration) -> Re
             env_actions: spec.action_size(),
         });
     }
-    Ok(env)
+    Ok(())
 }
 
 /// The episodes of `policy` from each seed, in precision `float`.
@@ -123,14 +133,16 @@ pub fn evaluate(
 
 /// Return statistics of a hybrid policy (expressions, anchor, zeros) over `episodes`
 /// consecutive seeds from `first_seed`, in f64: the expression dimensions run in dsp-runtime,
-/// the anchored ones in the anchor's float32 network.
+/// the anchored ones in the anchor's float32 network. With `remote`, other processes run
+/// some of the episodes too; the figures are the same.
 pub fn evaluate_hybrid(
     hybrid: &Hybrid,
     registration: &Registration,
     first_seed: u64,
     episodes: usize,
+    remote: Option<&dyn Remote>,
 ) -> Result<ReturnStats, EvalError> {
-    let mut stats = evaluate_hybrids(std::slice::from_ref(hybrid), registration, first_seed, episodes)?;
+    let mut stats = evaluate_hybrids(std::slice::from_ref(hybrid), registration, first_seed, episodes, remote)?;
     Ok(stats.remove(0))
 }
 
@@ -142,36 +154,125 @@ pub fn evaluate_hybrids(
     registration: &Registration,
     first_seed: u64,
     episodes: usize,
+    remote: Option<&dyn Remote>,
 ) -> Result<Vec<ReturnStats>, EvalError> {
-    let mut assemblies = Vec::with_capacity(hybrids.len());
-    for hybrid in hybrids {
-        let env = check_sizes(hybrid.observation_size, hybrid.sources.len(), registration)?;
+    let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
+    let returns = hybrid_returns(hybrids, registration, &seeds, remote)?;
+    Ok(returns.iter().map(|r| ReturnStats::of(r)).collect())
+}
+
+/// The return of each of `hybrids` from each of `seeds` (f64), in the order of both.
+pub fn hybrid_returns(
+    hybrids: &[Hybrid],
+    registration: &Registration,
+    seeds: &[u64],
+    remote: Option<&dyn Remote>,
+) -> Result<Vec<Vec<f64>>, EvalError> {
+    // Tasks of up to 16 seeds of one hybrid: small enough to balance, large enough that a
+    // task's set-up (compiling the hybrid) is noise beside its episodes.
+    let tasks: Vec<(&Hybrid, &[u64])> = hybrids.iter().flat_map(|h| seeds.chunks(16).map(move |c| (h, c))).collect();
+    let mut returns = run_tasks(registration, &tasks, remote)?.into_iter();
+    Ok(hybrids.iter().map(|_| returns.by_ref().take(seeds.len().div_ceil(16)).flatten().collect()).collect())
+}
+
+/// Episodes to run: tasks of one hybrid on a few seeds, taken from a shared queue by this
+/// process's threads and by a [`Remote`]'s processes, their returns kept in task order.
+pub struct Episodes<'a> {
+    tasks: &'a [(&'a Hybrid, &'a [u64])],
+    next: AtomicUsize,
+    results: Vec<Mutex<Option<Vec<f64>>>>,
+}
+
+impl Episodes<'_> {
+    /// The next `n` tasks (fewer at the end) to run; `None` once every task is taken.
+    pub fn take(&self, n: usize) -> Option<Range<usize>> {
+        let start = self.next.fetch_add(n, Ordering::Relaxed);
+        (start < self.tasks.len()).then(|| start..(start + n).min(self.tasks.len()))
+    }
+
+    /// How many tasks there are.
+    pub fn len(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Whether there is no task.
+    pub fn is_empty(&self) -> bool {
+        self.tasks.is_empty()
+    }
+
+    /// Task `i`: the hybrid and the seeds of its episodes.
+    pub fn task(&self, i: usize) -> (&Hybrid, &[u64]) {
+        self.tasks[i]
+    }
+
+    /// Records task `i`'s returns, one per seed.
+    pub fn complete(&self, i: usize, returns: Vec<f64>) {
+        *self.results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(returns);
+    }
+}
+
+/// The returns of each task's hybrid from each of its seeds, in task order: on this process's
+/// threads, and with `remote` on other processes too.
+///
+/// # Panics
+/// If `remote` returns before every task it took has come back, or with a task's returns
+/// missing: a remote must not lose work silently.
+pub fn run_tasks(
+    registration: &Registration,
+    tasks: &[(&Hybrid, &[u64])],
+    remote: Option<&dyn Remote>,
+) -> Result<Vec<Vec<f64>>, EvalError> {
+    if tasks.is_empty() {
+        return Ok(Vec::new());
+    }
+    let env = registration.make().ok_or_else(|| EnvError::NeedsFeature {
+        id: registration.qualified_id(),
+        feature: registration.feature.unwrap_or("?"),
+    })?;
+    for (hybrid, _) in tasks {
+        check_sizes(hybrid.observation_size, hybrid.sources.len(), registration, env.spec())?;
         if let Some(anchor) = &hybrid.anchor {
             anchor.check_fits(env.spec())?;
         }
-        let assembly = Assembly::new(hybrid, &[], None);
-        let bytes = assembly.bytecode(None);
-        assemblies.push((assembly, bytes));
     }
-    let seeds: Vec<u64> = (0..episodes as u64).map(|i| first_seed + i).collect();
-    // Tasks of up to 16 seeds of one hybrid, each with its own environment; results in order.
-    let tasks: Vec<(usize, &[u64])> = (0..hybrids.len()).flat_map(|h| seeds.chunks(16).map(move |c| (h, c))).collect();
-    let returns: Vec<(usize, Vec<f64>)> = tasks
-        .par_iter()
-        .map(|&(h, chunk)| {
-            let mut env: Box<dyn Env> = registration.make().unwrap_or_else(|| panic!("checked above"));
-            let (assembly, bytes) = &assemblies[h];
-            let mut actor = assembly.actor(bytes.as_deref());
-            let returns = chunk
-                .iter()
-                .map(|&seed| run_episode(env.as_mut(), &mut actor, seed, |_, _, _, _, _| {}).total_reward)
-                .collect();
-            (h, returns)
+    let job = Episodes { tasks, next: AtomicUsize::new(0), results: tasks.iter().map(|_| Mutex::new(None)).collect() };
+    let workers = rayon::current_num_threads().min(tasks.len());
+    let first_env = Mutex::new(Some(env));
+    std::thread::scope(|threads| {
+        if let Some(remote) = remote {
+            threads.spawn(|| remote.serve_episodes(&job));
+        }
+        rayon::scope(|scope| {
+            for _ in 0..workers {
+                scope.spawn(|_| {
+                    // One environment per worker for the whole job: every episode starts from
+                    // its seed's reset, and making one costs more than a cheap episode (and
+                    // loads models, for Bullet).
+                    let made = first_env.lock().unwrap_or_else(|e| e.into_inner()).take();
+                    let mut env: Box<dyn Env> =
+                        made.unwrap_or_else(|| registration.make().unwrap_or_else(|| panic!("made above")));
+                    while let Some(range) = job.take(1) {
+                        let (hybrid, seeds) = tasks[range.start];
+                        job.complete(range.start, run_seeds(env.as_mut(), hybrid, seeds));
+                    }
+                });
+            }
+        });
+    });
+    Ok(job
+        .results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| {
+            r.into_inner().unwrap_or_else(|e| e.into_inner()).unwrap_or_else(|| panic!("task {i} never came back"))
         })
-        .collect();
-    let mut per_hybrid: Vec<Vec<f64>> = vec![Vec::with_capacity(episodes); hybrids.len()];
-    for (h, r) in returns {
-        per_hybrid[h].extend(r);
-    }
-    Ok(per_hybrid.iter().map(|r| ReturnStats::of(r)).collect())
+        .collect())
+}
+
+/// The returns of `hybrid` from each of `seeds` in `env`.
+pub fn run_seeds(env: &mut dyn Env, hybrid: &Hybrid, seeds: &[u64]) -> Vec<f64> {
+    let assembly = Assembly::new(hybrid, &[], None);
+    let bytes = assembly.bytecode(None);
+    let mut actor = assembly.actor(bytes.as_deref());
+    seeds.iter().map(|&seed| run_episode(env, &mut actor, seed, |_, _, _, _, _| {}).total_reward).collect()
 }

@@ -8,6 +8,7 @@ pub use dsp_envs as env;
 pub mod evaluate;
 pub mod hybrid;
 pub mod plot;
+pub mod remote;
 pub mod rollout;
 pub mod search;
 pub mod stability;

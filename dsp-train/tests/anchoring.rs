@@ -182,7 +182,7 @@ fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
     let plan = Plan::new(&spec, &anchoring, Some(anchor())).unwrap();
     assert_eq!(plan.rounds, [0, 1]);
     assert_eq!(plan.start.sources, [Source::Anchor, Source::Anchor]);
-    let anchor_only = evaluate_hybrid(&plan.start, &registration, 0, 50).unwrap();
+    let anchor_only = evaluate_hybrid(&plan.start, &registration, 0, 50, None).unwrap();
     assert!(anchor_only.mean < -1e-3, "the anchor is not optimal: {}", anchor_only.mean);
 
     let rounds = Rounds { registration, spec, config, plan, remote: None };
@@ -210,7 +210,7 @@ fn without_an_anchor_the_other_dimensions_are_zero() {
     let plan = Plan::new(&spec, &anchoring, None).unwrap();
     assert_eq!(plan.start.sources, [Source::Zero, Source::Zero]);
     // a = 0 leaves the state where it starts: the return is -5 |x0|^2 per episode.
-    let stats = evaluate_hybrid(&plan.start, &registration(), 7, 1).unwrap();
+    let stats = evaluate_hybrid(&plan.start, &registration(), 7, 1, None).unwrap();
     let x = start(7);
     assert_eq!(stats.mean, -(STEPS as f64) * (x[0] * x[0] + x[1] * x[1]));
 }

@@ -9,8 +9,11 @@ use std::process::{Command, Output};
 
 use common::timeless;
 
+/// 800 validation episodes per finalist make chunks of episodes, and their replies, of several
+/// kilobytes: above Open MPI's eager limit, where a send waits for the matching receive (rank 0
+/// must take replies while it sends, or both ranks wait for each other).
 const CONFIG: &str = r#"{"budget": 600, "restarts": 2, "evaluation": {"episodes": 20},
-    "validation": {"episodes": 20}, "constant_optimization": {"episodes": 5, "evaluations": 40}}"#;
+    "validation": {"episodes": 800}, "constant_optimization": {"episodes": 5, "evaluations": 40}}"#;
 
 fn search(dir: &Path, out: &str, ranks: Option<usize>, threads: usize) -> Output {
     let config = dir.join("config.json");
@@ -54,5 +57,16 @@ fn the_policy_does_not_depend_on_the_number_of_processes() {
         let o = search(dir.path(), &name, Some(ranks), threads);
         assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
         assert_eq!(timeless(&dir.path().join(&name).join("policy.json")), expected, "{name}");
+        // Every worker took a share of both kinds of work: batches, and the episodes of
+        // validation, constant optimization and held-out evaluation.
+        let report = String::from_utf8_lossy(&o.stderr);
+        for rank in 1..ranks {
+            let line = report
+                .lines()
+                .find(|l| l.starts_with(&format!("MPI: rank {rank} scored")))
+                .unwrap_or_else(|| panic!("{name}: no report of rank {rank}:\n{report}"));
+            let counts: Vec<usize> = line.split(' ').filter_map(|w| w.parse().ok()).collect();
+            assert!(counts.len() == 3 && counts[1] > 0 && counts[2] > 0, "{name}: {line}");
+        }
     }
 }

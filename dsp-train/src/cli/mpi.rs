@@ -22,17 +22,20 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mpi::Threading;
-use mpi::point_to_point::{Destination, MatchedReceiveVec, Source};
+use mpi::point_to_point::{Destination, MatchedReceiveVec, Source as _};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use dsp_train::anchor::MlpAnchor;
 use dsp_train::config::SearchConfig;
-use dsp_train::env;
+use dsp_train::env::{self, Env};
+use dsp_train::evaluate::{self, Episodes};
+use dsp_train::hybrid::{Hybrid, Source};
+use dsp_train::remote::Remote;
 use dsp_train::search::anchoring::{Plan, RoundRecord};
 use dsp_train::search::rounds::Rounds;
-use dsp_train::search::run::{Job, Outcome, Remote, Scorer};
+use dsp_train::search::run::{Job, Outcome, Scorer};
 
 /// What rank 0 sends a worker.
 #[derive(Serialize, Deserialize)]
@@ -44,12 +47,18 @@ enum ToWorker {
     Round { k: usize, records: String },
     /// Score these expressions (tokens, the front's bar) against `threshold`.
     Work { threshold: f64, items: Vec<(Vec<u8>, f64)> },
+    /// Run these episodes: each task's hybrid (one source per action dimension) from each of
+    /// its seeds; the answer is the returns, task by task.
+    Episodes { tasks: Vec<(Vec<WireSource>, Vec<u64>)> },
     /// The search is over: leave.
     Stop,
 }
 
 /// The tag of set-up messages; batches use 1 and up.
 const SETUP_TAG: i32 = 0;
+/// The shortest and the longest wait between probes for replies.
+const MIN_WAIT: Duration = Duration::from_micros(20);
+const MAX_WAIT: Duration = Duration::from_micros(200);
 /// Chunks in flight per worker: one being scored, one waiting, so that no worker idles
 /// between chunks.
 const IN_FLIGHT: usize = 2;
@@ -99,7 +108,13 @@ pub struct MpiRemote {
     chunk: usize,
     timeout: Duration,
     next_tag: AtomicI32,
+    /// Per worker: expressions scored and episodes run for this rank, reported at the end.
+    done: Vec<[AtomicUsize; 2]>,
 }
+
+/// Which count of [`MpiRemote::done`] a queue's items add to.
+const EXPRESSIONS: usize = 0;
+const EPISODES: usize = 1;
 
 impl MpiRemote {
     /// Sends the search to every other rank; `None` when running alone.
@@ -122,11 +137,12 @@ impl MpiRemote {
             send(&world, w, SETUP_TAG, &search);
         }
         Ok(Some(Arc::new(MpiRemote {
-            workers,
             // As many expressions as the worker has threads (the same --threads on every rank).
             chunk: rayon::current_num_threads().max(1),
             timeout: Duration::from_secs(timeout),
             next_tag: AtomicI32::new(1),
+            done: workers.iter().map(|_| [AtomicUsize::new(0), AtomicUsize::new(0)]).collect(),
+            workers,
         })))
     }
 }
@@ -134,83 +150,156 @@ impl MpiRemote {
 impl Drop for MpiRemote {
     fn drop(&mut self) {
         let world = SimpleCommunicator::world();
+        for (&w, done) in self.workers.iter().zip(&self.done) {
+            let (expressions, episodes) =
+                (done[EXPRESSIONS].load(Ordering::Relaxed), done[EPISODES].load(Ordering::Relaxed));
+            tell!("MPI: rank {w} scored {expressions} expressions and ran {episodes} episodes");
+        }
         for &w in &self.workers {
             send(&world, w, SETUP_TAG, &ToWorker::Stop);
         }
     }
 }
 
-impl Remote for MpiRemote {
-    fn serve(&self, job: &Job<'_>) {
+impl MpiRemote {
+    /// Hands out chunks of a queue to the workers, as they answer, until `take` has nothing
+    /// left and every chunk is back: `message` is the chunk's work, `complete` records item
+    /// `i`'s result from a worker's reply (a vector of one `R` per item). Item `i` adds
+    /// `size(i)` to the worker's count `count`.
+    fn serve_chunks<R: serde::de::DeserializeOwned>(
+        &self,
+        len: usize,
+        count: usize,
+        size: &dyn Fn(usize) -> usize,
+        take: &dyn Fn(usize) -> Option<Range<usize>>,
+        message: &dyn Fn(Range<usize>) -> ToWorker,
+        complete: &dyn Fn(usize, R),
+    ) {
         let world = SimpleCommunicator::world();
-        // A tag per batch: restarts score their batches at the same time.
+        // A tag per queue: restarts score their batches at the same time, and constant
+        // optimization runs a generation's candidates at once.
         let tag = 1 + self.next_tag.fetch_add(1, Ordering::Relaxed) % 30_000;
-        // At least a worker's threads' worth, and few enough messages that cheap expressions
-        // (a Pendulum episode takes microseconds) are not all round trips: about eight chunks
-        // per rank and batch.
+        // At least a worker's threads' worth, and few enough messages that cheap items (a
+        // Pendulum episode takes microseconds) are not all round trips: about eight chunks
+        // per rank and queue.
         let ranks = self.workers.len() + 1;
-        let chunk = self.chunk.max(job.len() / (8 * ranks));
+        let chunk = self.chunk.max(len / (8 * ranks));
         let mut in_flight: Vec<VecDeque<(Range<usize>, Instant)>> = vec![VecDeque::new(); self.workers.len()];
+        // Waiting backs off from 20 to 200 microseconds between probes: a sleep and a clock
+        // read per probe took 8% of the CPU of a 2-rank LunarLander search at a fixed 50.
+        let backoff = std::cell::Cell::new(MIN_WAIT);
+        // Handles one reply of this queue if one has come: true if it did; false after
+        // waiting a little (and, at the longest wait, checking that no worker is overdue).
+        let receive = |in_flight: &mut [VecDeque<(Range<usize>, Instant)>]| -> bool {
+            let Some(probed) = world.any_process().immediate_matched_probe_with_tag(tag) else {
+                let wait = backoff.get();
+                std::thread::sleep(wait);
+                backoff.set((wait * 2).min(MAX_WAIT));
+                if wait < MAX_WAIT {
+                    return false;
+                }
+                let now = Instant::now();
+                for (slot, &w) in in_flight.iter().zip(&self.workers) {
+                    if slot.front().is_some_and(|(_, sent)| now.duration_since(*sent) > self.timeout) {
+                        abort(
+                            &world,
+                            &format!(
+                                "rank {w} has not answered for {} s (DSP_MPI_TIMEOUT): the run stops; continue it with --resume",
+                                self.timeout.as_secs()
+                            ),
+                        );
+                    }
+                }
+                return false;
+            };
+            backoff.set(MIN_WAIT);
+            let (bytes, status) = probed.matched_receive_vec::<u8>();
+            let from = status.source_rank();
+            let Some(worker) = self.workers.iter().position(|&w| w == from) else {
+                abort(&world, &format!("a reply from rank {from}, which is no worker"));
+            };
+            let Some((range, _)) = in_flight[worker].pop_front() else {
+                abort(&world, &format!("rank {from} answered a chunk it was not given"));
+            };
+            let results: Vec<R> = match postcard::from_bytes(&bytes) {
+                Ok(o) => o,
+                Err(e) => abort(&world, &format!("rank {from}'s reply does not decode: {e}")),
+            };
+            if results.len() != range.len() {
+                abort(&world, &format!("rank {from} answered {} of {} items", results.len(), range.len()));
+            }
+            let items: usize = range.clone().map(size).sum();
+            self.done[worker][count].fetch_add(items, Ordering::Relaxed);
+            for (i, result) in range.zip(results) {
+                complete(i, result);
+            }
+            true
+        };
         loop {
-            for (slot, &w) in in_flight.iter_mut().zip(&self.workers) {
-                while slot.len() < IN_FLIGHT {
-                    let Some(range) = job.take(chunk) else { break };
-                    let items = range
-                        .clone()
-                        .map(|i| {
-                            let (tokens, cap) = job.item(i);
-                            (tokens.to_vec(), cap)
-                        })
-                        .collect();
-                    send(&world, w, tag, &ToWorker::Work { threshold: job.shared_threshold(), items });
-                    slot.push_back((range, Instant::now()));
+            for (k, &w) in self.workers.iter().enumerate() {
+                while in_flight[k].len() < IN_FLIGHT {
+                    let Some(range) = take(chunk) else { break };
+                    // Messages are plain data: postcard cannot fail on them.
+                    let bytes = postcard::to_stdvec(&message(range.clone())).unwrap_or_default();
+                    in_flight[k].push_back((range, Instant::now()));
+                    // A send that does not wait: a message above MPI's eager limit waits for
+                    // the worker's receive, while the worker may be waiting for its reply to
+                    // an earlier chunk to be received. So replies are taken in the meantime.
+                    mpi::request::scope(|scope| {
+                        let mut request = world.process_at_rank(w).immediate_send_with_tag(scope, &bytes[..], tag);
+                        loop {
+                            match request.test() {
+                                Ok(_) => break,
+                                Err(pending) => request = pending,
+                            }
+                            receive(&mut in_flight);
+                        }
+                    });
                 }
             }
             if in_flight.iter().all(VecDeque::is_empty) {
                 return;
             }
-            match world.any_process().immediate_matched_probe_with_tag(tag) {
-                Some(probed) => {
-                    let (bytes, status) = probed.matched_receive_vec::<u8>();
-                    let from = status.source_rank();
-                    let Some(slot) = self.workers.iter().position(|&w| w == from).map(|i| &mut in_flight[i]) else {
-                        abort(&world, &format!("a reply from rank {from}, which is no worker"));
-                    };
-                    let Some((range, _)) = slot.pop_front() else {
-                        abort(&world, &format!("rank {from} answered a chunk it was not given"));
-                    };
-                    let outcomes: Vec<Outcome> = match postcard::from_bytes(&bytes) {
-                        Ok(o) => o,
-                        Err(e) => abort(&world, &format!("rank {from}'s reply does not decode: {e}")),
-                    };
-                    if outcomes.len() != range.len() {
-                        abort(
-                            &world,
-                            &format!("rank {from} answered {} of {} expressions", outcomes.len(), range.len()),
-                        );
-                    }
-                    for (i, outcome) in range.zip(outcomes) {
-                        job.complete(i, outcome);
-                    }
-                }
-                None => {
-                    for (slot, &w) in in_flight.iter().zip(&self.workers) {
-                        if let Some((_, sent)) = slot.front() {
-                            if sent.elapsed() > self.timeout {
-                                abort(
-                                    &world,
-                                    &format!(
-                                        "rank {w} has not answered for {} s (DSP_MPI_TIMEOUT): the run stops; continue it with --resume",
-                                        self.timeout.as_secs()
-                                    ),
-                                );
-                            }
-                        }
-                    }
-                    std::thread::sleep(Duration::from_micros(50));
-                }
-            }
+            receive(&mut in_flight);
         }
+    }
+}
+
+impl Remote for MpiRemote {
+    fn serve(&self, job: &Job<'_>) {
+        let message = |range: Range<usize>| {
+            let items = range
+                .map(|i| {
+                    let (tokens, cap) = job.item(i);
+                    (tokens.to_vec(), cap)
+                })
+                .collect();
+            ToWorker::Work { threshold: job.shared_threshold(), items }
+        };
+        self.serve_chunks(job.len(), EXPRESSIONS, &|_| 1, &|n| job.take(n), &message, &|i, outcome: Outcome| {
+            job.complete(i, outcome)
+        });
+    }
+
+    fn serve_episodes(&self, episodes: &Episodes<'_>) {
+        let message = |range: Range<usize>| {
+            let tasks = range
+                .map(|i| {
+                    let (hybrid, seeds) = episodes.task(i);
+                    (hybrid.sources.iter().map(WireSource::of).collect(), seeds.to_vec())
+                })
+                .collect();
+            ToWorker::Episodes { tasks }
+        };
+        let seeds = |i| episodes.task(i).1.len();
+        self.serve_chunks(
+            episodes.len(),
+            EPISODES,
+            &seeds,
+            &|n| episodes.take(n),
+            &message,
+            &|i, returns: Vec<f64>| episodes.complete(i, returns),
+        );
     }
 
     fn start_round(&self, k: usize, records: &[RoundRecord]) -> Result<(), String> {
@@ -223,6 +312,40 @@ impl Remote for MpiRemote {
     }
 }
 
+/// One action dimension of a hybrid on the wire: the expression as policy.json's prefix
+/// strings (numbers in shortest round-trip form, so bit-exact), or where else it comes from.
+/// The worker has the observation size, the bounds and the anchor network already.
+#[derive(Serialize, Deserialize)]
+enum WireSource {
+    Expr(Vec<String>),
+    Anchor,
+    Zero,
+}
+
+impl WireSource {
+    fn of(source: &Source) -> WireSource {
+        match source {
+            Source::Expr(e) => WireSource::Expr(e.prefix_strings()),
+            Source::Anchor => WireSource::Anchor,
+            Source::Zero => WireSource::Zero,
+        }
+    }
+
+    fn source(&self, n_inputs: usize) -> Result<Source, String> {
+        Ok(match self {
+            WireSource::Expr(prefix) => {
+                let terms = prefix
+                    .iter()
+                    .map(|t| dsp_codegen::expr::parse_term(t).ok_or_else(|| format!("unknown token {t:?}")))
+                    .collect::<Result<Vec<_>, _>>()?;
+                Source::Expr(dsp_codegen::Expr::new(terms, n_inputs).map_err(|e| e.to_string())?)
+            }
+            WireSource::Anchor => Source::Anchor,
+            WireSource::Zero => Source::Zero,
+        })
+    }
+}
+
 /// A worker rank's life: set up as rank 0 says, score what it sends, until it says stop.
 pub fn worker(pool: &rayon::ThreadPool) {
     let world = SimpleCommunicator::world();
@@ -230,6 +353,7 @@ pub fn worker(pool: &rayon::ThreadPool) {
     let mut rounds: Option<Rounds> = None;
     let mut search = None;
     let mut workers = Vec::new();
+    let mut envs: Vec<Box<dyn Env>> = Vec::new();
     loop {
         let (bytes, status) = root.receive_vec::<u8>();
         let message: ToWorker = match postcard::from_bytes(&bytes) {
@@ -279,6 +403,48 @@ pub fn worker(pool: &rayon::ThreadPool) {
                 let outcomes: Vec<Outcome> =
                     results.into_iter().filter_map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
                 let bytes = postcard::to_stdvec(&outcomes).unwrap_or_default();
+                root.send_with_tag(&bytes[..], status.tag());
+            }
+            ToWorker::Episodes { tasks } => {
+                let Some(r) = &rounds else { abort(&world, "episodes before the search") };
+                let n_inputs = r.spec.observation_size;
+                let mut hybrids = Vec::with_capacity(tasks.len());
+                for (sources, _) in &tasks {
+                    let sources = match sources.iter().map(|s| s.source(n_inputs)).collect::<Result<Vec<_>, _>>() {
+                        Ok(s) => s,
+                        Err(e) => abort(&world, &format!("a hybrid from rank 0 does not decode: {e}")),
+                    };
+                    hybrids.push(Hybrid {
+                        observation_size: n_inputs,
+                        bounds: r.spec.action_bounds.clone(),
+                        sources,
+                        anchor: r.plan.start.anchor.clone(),
+                    });
+                }
+                // Environments kept for the whole search, one per thread, as for batches.
+                if envs.is_empty() {
+                    for _ in 0..pool.current_num_threads() {
+                        match r.registration.make() {
+                            Some(env) => envs.push(env),
+                            None => abort(&world, &format!("{} cannot be made here", r.registration.qualified_id())),
+                        }
+                    }
+                }
+                let next = AtomicUsize::new(0);
+                let results: Vec<Mutex<Vec<f64>>> = tasks.iter().map(|_| Mutex::new(Vec::new())).collect();
+                pool.install(|| {
+                    envs.par_iter_mut().for_each(|env| {
+                        loop {
+                            let i = next.fetch_add(1, Ordering::Relaxed);
+                            let (Some(hybrid), Some((_, seeds))) = (hybrids.get(i), tasks.get(i)) else { break };
+                            let returns = evaluate::run_seeds(env.as_mut(), hybrid, seeds);
+                            *results[i].lock().unwrap_or_else(|e| e.into_inner()) = returns;
+                        }
+                    })
+                });
+                let returns: Vec<Vec<f64>> =
+                    results.into_iter().map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
+                let bytes = postcard::to_stdvec(&returns).unwrap_or_default();
                 root.send_with_tag(&bytes[..], status.tag());
             }
             ToWorker::Stop => return,

@@ -291,7 +291,7 @@ pub fn run(args: SearchArgs) -> CommandResult {
     // With MPI, the other ranks score with this one (docs/mpi.md).
     #[cfg(feature = "mpi")]
     let remote = super::mpi::MpiRemote::start(&spec.qualified_id(), &config, &anchor_text)?
-        .map(|r| r as Arc<dyn dsp_train::search::run::Remote>);
+        .map(|r| r as Arc<dyn dsp_train::remote::Remote>);
     #[cfg(not(feature = "mpi"))]
     let remote = None;
     let rounds = Rounds { registration, spec: spec.clone(), config, plan, remote };

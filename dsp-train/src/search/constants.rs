@@ -12,7 +12,9 @@ use dsp_codegen::{Expr, PolicyFile, Term};
 use dsp_runtime::Op;
 
 use crate::env::Registration;
-use crate::evaluate::{EvalError, episodes};
+use crate::evaluate::{EvalError, hybrid_returns};
+use crate::hybrid::Hybrid;
+use crate::remote::Remote;
 
 /// The expression as terms of its top-level sum, with their signs.
 #[derive(Clone, Debug, PartialEq)]
@@ -117,10 +119,16 @@ pub struct Optimized {
     pub improved: bool,
 }
 
-/// The mean return of `policy` over episodes from `seeds` (f64), or -inf if it cannot run.
-pub fn mean_return_on(policy: &PolicyFile, registration: &Registration, seeds: &[u64]) -> f64 {
-    match episodes(policy, registration, seeds, dsp_codegen::FloatType::F64) {
-        Ok(eps) => eps.iter().map(|e| e.total_reward).sum::<f64>() / eps.len() as f64,
+/// The mean return of `policy` over episodes from `seeds` (f64, with `remote`'s processes
+/// too), or -inf if it cannot run.
+pub fn mean_return_on(
+    policy: &PolicyFile,
+    registration: &Registration,
+    seeds: &[u64],
+    remote: Option<&dyn Remote>,
+) -> f64 {
+    match hybrid_returns(std::slice::from_ref(&Hybrid::of_policy(policy)), registration, seeds, remote) {
+        Ok(returns) => returns[0].iter().sum::<f64>() / seeds.len() as f64,
         Err(_) => f64::NEG_INFINITY,
     }
 }
@@ -128,6 +136,8 @@ pub fn mean_return_on(policy: &PolicyFile, registration: &Registration, seeds: &
 /// Fits the constants of the actions `dims` of `policy` together to the mean return over
 /// `seeds` (one CMA-ES run over all their parameters: in a multi-action policy the dimensions
 /// interact, and the ones found early were fitted against the anchor, not against each other).
+/// A generation's candidates are scored at once, on this process's threads and `remote`'s
+/// processes (the same figures as one at a time: CMA-ES ranks them after all are scored).
 /// After every CMA-ES generation `progress` gets the objective evaluations done and returns
 /// whether to go on; `None` if it said stop.
 pub fn optimize(
@@ -137,6 +147,7 @@ pub fn optimize(
     seeds: &[u64],
     evaluations: usize,
     seed: u64,
+    remote: Option<&dyn Remote>,
     progress: &dyn Fn(usize) -> bool,
 ) -> Result<Option<Optimized>, EvalError> {
     let forms: Vec<SumForm> = dims.iter().map(|&d| SumForm::of(&policy.actions[d])).collect();
@@ -151,7 +162,7 @@ pub fn optimize(
         }
         Some(candidate)
     };
-    let score = |p: &PolicyFile| mean_return_on(p, registration, seeds);
+    let score = |p: &PolicyFile| mean_return_on(p, registration, seeds, remote);
     let before = score(policy);
     let start: Vec<f64> = forms.iter().flat_map(|f| f.initial()).collect();
     let unchanged =
@@ -181,7 +192,7 @@ pub fn optimize(
         .map_err(|e| EvalError::Optimizer(format!("{e:?}")))?;
     // `run` stepped by hand, so that progress is seen and a stop is answered per generation.
     loop {
-        if cma.next().is_some() {
+        if cma.next_parallel().is_some() {
             break;
         }
         if !progress(cma.function_evals()) {

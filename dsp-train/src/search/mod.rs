@@ -19,11 +19,11 @@ pub mod validation;
 
 use rayon::prelude::*;
 
-use dsp_codegen::{Evaluation, FloatType, PolicyFile, Provenance};
+use dsp_codegen::{Evaluation, PolicyFile, Provenance};
 
 use crate::config::{SearchConfig, Selection};
 use crate::env::{self, EnvSpec, Registration};
-use crate::evaluate::{EvalError, evaluate, evaluate_hybrid, evaluate_hybrids};
+use crate::evaluate::{EvalError, evaluate_hybrid, evaluate_hybrids};
 use crate::hybrid::{Hybrid, Source};
 use crate::rollout::ReturnStats;
 use library::Library;
@@ -113,7 +113,7 @@ pub struct Search {
     pub dim: usize,
     prior: Prior,
     reward: RewardFunction,
-    remote: Option<std::sync::Arc<dyn run::Remote>>,
+    remote: Option<std::sync::Arc<dyn crate::remote::Remote>>,
 }
 
 impl Search {
@@ -163,9 +163,20 @@ impl Search {
     }
 
     /// The search with batches scored by `remote`'s processes too.
-    pub fn with_remote(mut self, remote: Option<std::sync::Arc<dyn run::Remote>>) -> Search {
+    pub fn with_remote(mut self, remote: Option<std::sync::Arc<dyn crate::remote::Remote>>) -> Search {
         self.remote = remote;
         self
+    }
+
+    fn remote(&self) -> Option<&dyn crate::remote::Remote> {
+        self.remote.as_deref()
+    }
+
+    /// The mean return of a fully symbolic policy on the validation episodes.
+    fn validation_mean(&self, policy: &PolicyFile) -> Result<f64, SearchError> {
+        let v = &self.config.validation;
+        Ok(evaluate_hybrid(&Hybrid::of_policy(policy), &self.registration, v.first_seed, v.episodes, self.remote())?
+            .mean)
     }
 
     /// The reward function candidates are scored by.
@@ -255,7 +266,7 @@ impl Search {
         let v = &self.config.validation;
         observer.stage(Stage::ValidatingFinalists { finalists: finalists.len(), episodes: v.episodes });
         let hybrids: Vec<Hybrid> = finalists.iter().map(|f| self.hybrid(&f.tokens)).collect();
-        let stats = evaluate_hybrids(&hybrids, &self.registration, v.first_seed, v.episodes)?;
+        let stats = evaluate_hybrids(&hybrids, &self.registration, v.first_seed, v.episodes, self.remote())?;
         let finalists = validation::with_scores(finalists, &stats);
         let (lo, hi) = self.spec.reward_scale;
         validation::choose(finalists, v.select, hi - lo, v.episodes).map_err(|_| SearchError::NothingEvaluated)
@@ -336,7 +347,13 @@ impl Search {
         let found = Scored { tokens: chosen.tokens.clone(), reward: chosen.train_reward };
         let hybrid = self.hybrid(&found.tokens);
         let c = &self.config;
-        let heldout = evaluate_hybrid(&hybrid, &self.registration, c.evaluation.first_seed, c.evaluation.episodes)?;
+        let heldout = evaluate_hybrid(
+            &hybrid,
+            &self.registration,
+            c.evaluation.first_seed,
+            c.evaluation.episodes,
+            self.remote(),
+        )?;
         Ok(RoundResult {
             dim: self.dim,
             restart: chosen.restart,
@@ -418,7 +435,8 @@ impl Search {
             policy.actions = fits[k].1.optimized.exprs.clone();
         }
         let heldout = |p: &PolicyFile| {
-            evaluate(p, &self.registration, c.evaluation.first_seed, c.evaluation.episodes, FloatType::F64)
+            let (first, n) = (c.evaluation.first_seed, c.evaluation.episodes);
+            evaluate_hybrid(&Hybrid::of_policy(p), &self.registration, first, n, self.remote())
                 .map_err(SearchError::from)
         };
         let episodes = c.evaluation.episodes;
@@ -544,7 +562,7 @@ impl Search {
         // on: MountainCar lost 1.6 held-out points that way before this check).
         let c = &self.config;
         let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64).map(|i| c.train_seed + i).collect();
-        let found_score = constants::mean_return_on(found, &self.registration, &seeds);
+        let found_score = constants::mean_return_on(found, &self.registration, &seeds, self.remote());
         let mut start = found.clone();
         let mut simplified = Vec::new();
         if self.library.simplifies() {
@@ -565,13 +583,22 @@ impl Search {
             observer.stage(stage(done));
             !observer.should_stop()
         };
-        let result = constants::optimize(&start, &dims, &self.registration, &seeds, evaluations, c.seed, &progress)?;
+        let result = constants::optimize(
+            &start,
+            &dims,
+            &self.registration,
+            &seeds,
+            evaluations,
+            c.seed,
+            self.remote(),
+            &progress,
+        )?;
         let Some(result) = result else { return Ok(None) };
         let v = &c.validation;
         observer.stage(Stage::Validation { episodes: v.episodes });
         let mut candidate = found.clone();
         candidate.actions = result.exprs.clone();
-        let after = evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean;
+        let after = self.validation_mean(&candidate)?;
         let improved = result.after > found_score && after > validation;
         Ok(Some(Fit {
             optimized: constants::Optimized { before: found_score, improved, ..result },
@@ -607,7 +634,7 @@ impl Search {
             observer.stage(Stage::Readable { digits, episodes: v.episodes });
             let mut candidate = policy.clone();
             candidate.actions = actions.clone();
-            let validation = evaluate(&candidate, &self.registration, v.first_seed, v.episodes, FloatType::F64)?.mean;
+            let validation = self.validation_mean(&candidate)?;
             if validation >= keep - tolerance {
                 return Ok(Some(Readable { actions, digits, validation }));
             }

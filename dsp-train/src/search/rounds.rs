@@ -13,11 +13,12 @@ use std::time::Instant;
 use dsp_codegen::PolicyFile;
 
 use super::anchoring::{Plan, RoundRecord, RoundValidation};
-use super::run::{Observer, Remote, RunState, Scored};
+use super::run::{Observer, RunState, Scored};
 use super::validation::FrontFile;
 use super::{Finished, RoundResult, Search, SearchError, evaluation_of};
 use crate::config::SearchConfig;
 use crate::env::{EnvSpec, Registration};
+use crate::remote::Remote;
 
 /// What surrounds a search: it keeps the state, shows the progress and asks to stop. As an
 /// [`Observer`] it watches the runs of the round in progress and the steps after the last.

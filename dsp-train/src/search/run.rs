@@ -15,6 +15,7 @@ use super::generator::{Adam, Generator};
 use super::library::Library;
 use super::prior::Prior;
 use crate::config::SearchConfig;
+use crate::remote::Remote;
 
 /// One row of the training log.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -372,20 +373,6 @@ impl Job<'_> {
         }
         *self.results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(outcome);
     }
-}
-
-/// Other processes that score a batch's expressions beside this one's threads (MPI ranks,
-/// with the `mpi` feature of the binary). Exact rewards are a pure function of the
-/// expression, so which process scores what changes no result.
-pub trait Remote: Sync + Send {
-    /// Takes chunks of `job` ([`Job::take`]) for the other processes and records their
-    /// outcomes ([`Job::complete`]) until none is left; returns once every chunk it took has
-    /// come back. Runs on a thread of its own while this process's threads score too.
-    fn serve(&self, job: &Job<'_>);
-
-    /// Round `k` (from 0) is about to be scored, after the finished rounds `records`: the
-    /// other processes set up its reward function.
-    fn start_round(&self, k: usize, records: &[super::anchoring::RoundRecord]) -> Result<(), String>;
 }
 
 /// Scores a batch: every sample gets its exact reward, or a bound proving it is below the
