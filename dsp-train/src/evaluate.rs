@@ -3,16 +3,14 @@
 
 use dsp_codegen::{FloatType, PolicyFile};
 use dsp_runtime::{Policy, Precision};
-use std::ops::Range;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
 use crate::anchor::AnchorError;
 use crate::env::{Env, EnvError, EnvSpec, Registration};
 use crate::hybrid::{Assembly, Hybrid};
-use crate::remote::Remote;
+use crate::remote::{Claims, Remote};
 use crate::rollout::{Episode, ReturnStats, RuntimeController, run_episode};
 
 /// Why a policy cannot be evaluated in an environment.
@@ -179,25 +177,14 @@ pub fn hybrid_returns(
 /// process's threads and by a [`Remote`]'s processes, their returns kept in task order.
 pub struct Episodes<'a> {
     tasks: &'a [(&'a Hybrid, &'a [u64])],
-    next: AtomicUsize,
+    claims: Claims,
     results: Vec<Mutex<Option<Vec<f64>>>>,
 }
 
 impl Episodes<'_> {
-    /// The next `n` tasks (fewer at the end) to run; `None` once every task is taken.
-    pub fn take(&self, n: usize) -> Option<Range<usize>> {
-        let start = self.next.fetch_add(n, Ordering::Relaxed);
-        (start < self.tasks.len()).then(|| start..(start + n).min(self.tasks.len()))
-    }
-
-    /// How many tasks there are.
-    pub fn len(&self) -> usize {
-        self.tasks.len()
-    }
-
-    /// Whether there is no task.
-    pub fn is_empty(&self) -> bool {
-        self.tasks.is_empty()
+    /// The tasks, as a queue.
+    pub fn claims(&self) -> &Claims {
+        &self.claims
     }
 
     /// Task `i`: the hybrid and the seeds of its episodes.
@@ -235,7 +222,8 @@ pub fn run_tasks(
             anchor.check_fits(env.spec())?;
         }
     }
-    let job = Episodes { tasks, next: AtomicUsize::new(0), results: tasks.iter().map(|_| Mutex::new(None)).collect() };
+    let job =
+        Episodes { tasks, claims: Claims::new(tasks.len()), results: tasks.iter().map(|_| Mutex::new(None)).collect() };
     let workers = rayon::current_num_threads().min(tasks.len());
     let first_env = Mutex::new(Some(env));
     std::thread::scope(|threads| {
@@ -251,7 +239,7 @@ pub fn run_tasks(
                     let made = first_env.lock().unwrap_or_else(|e| e.into_inner()).take();
                     let mut env: Box<dyn Env> =
                         made.unwrap_or_else(|| registration.make().unwrap_or_else(|| panic!("made above")));
-                    while let Some(range) = job.take(1) {
+                    while let Some(range) = job.claims.take(1) {
                         let (hybrid, seeds) = tasks[range.start];
                         job.complete(range.start, run_seeds(env.as_mut(), hybrid, seeds));
                     }

@@ -32,7 +32,7 @@ use dsp_train::config::SearchConfig;
 use dsp_train::env::{self, Env};
 use dsp_train::evaluate::{self, Episodes};
 use dsp_train::hybrid::{Hybrid, Source};
-use dsp_train::remote::Remote;
+use dsp_train::remote::{Claims, Remote};
 use dsp_train::search::anchoring::{Plan, RoundRecord};
 use dsp_train::search::rounds::Rounds;
 use dsp_train::search::run::{Job, Outcome, Scorer};
@@ -162,16 +162,15 @@ impl Drop for MpiRemote {
 }
 
 impl MpiRemote {
-    /// Hands out chunks of a queue to the workers, as they answer, until `take` has nothing
+    /// Hands out chunks of a queue to the workers, as they answer, until `claims` has nothing
     /// left and every chunk is back: `message` is the chunk's work, `complete` records item
     /// `i`'s result from a worker's reply (a vector of one `R` per item). Item `i` adds
     /// `size(i)` to the worker's count `count`.
     fn serve_chunks<R: serde::de::DeserializeOwned>(
         &self,
-        len: usize,
+        claims: &Claims,
         count: usize,
         size: &dyn Fn(usize) -> usize,
-        take: &dyn Fn(usize) -> Option<Range<usize>>,
         message: &dyn Fn(Range<usize>) -> ToWorker,
         complete: &dyn Fn(usize, R),
     ) {
@@ -183,7 +182,7 @@ impl MpiRemote {
         // Pendulum episode takes microseconds) are not all round trips: about eight chunks
         // per rank and queue.
         let ranks = self.workers.len() + 1;
-        let chunk = self.chunk.max(len / (8 * ranks));
+        let chunk = self.chunk.max(claims.len() / (8 * ranks));
         let mut in_flight: Vec<VecDeque<(Range<usize>, Instant)>> = vec![VecDeque::new(); self.workers.len()];
         // Waiting backs off from 20 to 200 microseconds between probes: a sleep and a clock
         // read per probe took 8% of the CPU of a 2-rank LunarLander search at a fixed 50.
@@ -238,7 +237,7 @@ impl MpiRemote {
         loop {
             for (k, &w) in self.workers.iter().enumerate() {
                 while in_flight[k].len() < IN_FLIGHT {
-                    let Some(range) = take(chunk) else { break };
+                    let Some(range) = claims.take(chunk) else { break };
                     // Messages are plain data: postcard cannot fail on them.
                     let bytes = postcard::to_stdvec(&message(range.clone())).unwrap_or_default();
                     in_flight[k].push_back((range, Instant::now()));
@@ -276,9 +275,7 @@ impl Remote for MpiRemote {
                 .collect();
             ToWorker::Work { threshold: job.shared_threshold(), items }
         };
-        self.serve_chunks(job.len(), EXPRESSIONS, &|_| 1, &|n| job.take(n), &message, &|i, outcome: Outcome| {
-            job.complete(i, outcome)
-        });
+        self.serve_chunks(job.claims(), EXPRESSIONS, &|_| 1, &message, &|i, outcome: Outcome| job.complete(i, outcome));
     }
 
     fn serve_episodes(&self, episodes: &Episodes<'_>) {
@@ -292,14 +289,9 @@ impl Remote for MpiRemote {
             ToWorker::Episodes { tasks }
         };
         let seeds = |i| episodes.task(i).1.len();
-        self.serve_chunks(
-            episodes.len(),
-            EPISODES,
-            &seeds,
-            &|n| episodes.take(n),
-            &message,
-            &|i, returns: Vec<f64>| episodes.complete(i, returns),
-        );
+        self.serve_chunks(episodes.claims(), EPISODES, &seeds, &message, &|i, returns: Vec<f64>| {
+            episodes.complete(i, returns)
+        });
     }
 
     fn start_round(&self, k: usize, records: &[RoundRecord]) -> Result<(), String> {

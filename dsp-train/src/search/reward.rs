@@ -9,6 +9,8 @@
 //! candidate provably cannot reach the threshold the trainer still cares about: the returns so
 //! far plus every episode's [`Env::return_bound`] are an upper bound on its reward.
 
+use std::sync::{Arc, Mutex};
+
 use super::library::Library;
 use super::run::{Outcome, Scorer};
 use crate::env::{Env, Registration};
@@ -26,6 +28,10 @@ pub struct RewardFunction {
     n_actions: usize,
     seeds: Vec<u64>,
     ceiling: Option<f64>,
+    /// Workers whose batch is done, for the next batch to take: making one costs more than
+    /// scoring a cheap expression (a Bullet environment loads its models; 6% of a double
+    /// pendulum search when every batch made its own).
+    idle: Arc<Mutex<Vec<Worker>>>,
 }
 
 /// A thread's environments (one per training seed) and buffers.
@@ -47,8 +53,9 @@ impl RewardFunction {
         seeds: Vec<u64>,
     ) -> RewardFunction {
         let assembly = Assembly::new(frame, library.const_pool(), Some(dim));
-        let mut f =
-            RewardFunction { registration, library, assembly, n_actions: frame.sources.len(), seeds, ceiling: None };
+        let n_actions = frame.sources.len();
+        let idle = Arc::default();
+        let mut f = RewardFunction { registration, library, assembly, n_actions, seeds, ceiling: None, idle };
         f.ceiling = f.bound_at_reset();
         f
     }
@@ -83,6 +90,9 @@ impl Scorer for RewardFunction {
     type Worker = Worker;
 
     fn worker(&self) -> Worker {
+        if let Some(w) = self.idle.lock().unwrap_or_else(|e| e.into_inner()).pop() {
+            return w;
+        }
         let lanes = self.seeds.len();
         let envs: Vec<Box<dyn Env>> = (0..lanes).map(|_| self.make_env()).collect();
         let n_obs = envs[0].spec().observation_size;
@@ -93,6 +103,11 @@ impl Scorer for RewardFunction {
             returns: vec![0.0; lanes],
             done: vec![false; lanes],
         }
+    }
+
+    fn release(&self, worker: Worker) {
+        // Every episode starts from its seed's reset, so a worker carries nothing over.
+        self.idle.lock().unwrap_or_else(|e| e.into_inner()).push(worker);
     }
 
     fn score(&self, w: &mut Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {

@@ -2,7 +2,7 @@
 
 use std::collections::HashMap;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
@@ -15,7 +15,7 @@ use super::generator::{Adam, Generator};
 use super::library::Library;
 use super::prior::Prior;
 use crate::config::SearchConfig;
-use crate::remote::Remote;
+use crate::remote::{Claims, Remote};
 
 /// One row of the training log.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -246,8 +246,12 @@ pub enum Outcome {
 pub trait Scorer: Sync {
     /// One thread's scoring state.
     type Worker;
-    /// A fresh worker; scoring a batch makes one per parallel task.
+    /// A worker; scoring a batch takes one per parallel task, and gives it back
+    /// ([`Scorer::release`]) when the task ends.
     fn worker(&self) -> Self::Worker;
+    /// Takes back a worker whose task is done, for a later [`Scorer::worker`] to hand out
+    /// again; by default it is dropped.
+    fn release(&self, _worker: Self::Worker) {}
     /// The expression's reward; a scorer may instead return `Below(b)` as soon as it can prove
     /// the reward is at most `b < threshold()` (the threshold may rise while it runs).
     fn score(&self, worker: &mut Self::Worker, tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome;
@@ -326,25 +330,14 @@ pub struct Job<'a> {
     todo: &'a [(&'a [u8], usize, f64)],
     threshold: Mutex<Threshold>,
     current: AtomicU64,
-    next: AtomicUsize,
+    claims: Claims,
     results: Vec<Mutex<Option<Outcome>>>,
 }
 
 impl Job<'_> {
-    /// The next `n` items (fewer at the end) to score; `None` once every item is taken.
-    pub fn take(&self, n: usize) -> Option<std::ops::Range<usize>> {
-        let start = self.next.fetch_add(n, Ordering::Relaxed);
-        (start < self.todo.len()).then(|| start..(start + n).min(self.todo.len()))
-    }
-
-    /// How many items the batch has to score.
-    pub fn len(&self) -> usize {
-        self.todo.len()
-    }
-
-    /// Whether the batch has nothing to score.
-    pub fn is_empty(&self) -> bool {
-        self.todo.is_empty()
+    /// The batch's distinct expressions still to score, as a queue.
+    pub fn claims(&self) -> &Claims {
+        &self.claims
     }
 
     /// Item `i`: its tokens and its own cap on the threshold.
@@ -425,7 +418,7 @@ fn score_batch<S: Scorer>(
         todo: &todo,
         threshold: Mutex::new(threshold),
         current: AtomicU64::new(start.to_bits()),
-        next: AtomicUsize::new(0),
+        claims: Claims::new(todo.len()),
         results: todo.iter().map(|_| Mutex::new(None)).collect(),
     };
     let workers = rayon::current_num_threads().min(todo.len());
@@ -438,12 +431,13 @@ fn score_batch<S: Scorer>(
             for _ in 0..workers {
                 scope.spawn(|_| {
                     let mut worker = scorer.worker();
-                    while let Some(range) = job.take(1) {
+                    while let Some(range) = job.claims.take(1) {
                         let i = range.start;
                         let (tokens, _, cap) = todo[i];
                         let outcome = scorer.score(&mut worker, tokens, &|| job.threshold(cap));
                         job.complete(i, outcome);
                     }
+                    scorer.release(worker);
                 });
             }
         });
