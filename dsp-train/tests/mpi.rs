@@ -132,9 +132,15 @@ fn a_worker_that_stops_answering_ends_the_run_with_its_checkpoint_kept() {
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
     assert!(!status.success(), "{stderr}");
     assert!(stderr.contains("rank 1 has not answered for 2 s"), "{stderr}");
-    // The checkpoint is whole: a resume on one process continues the search from it.
+    // The checkpoint is whole: a resume on one process continues the search from it, keeping
+    // the iterations logged before the stop (their seconds too, which a search started over
+    // would not reproduce).
+    let before = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    assert!(before.lines().count() > 1, "{before}");
     let resumed =
         Command::new(bin).args(["search", "--resume", out.to_str().unwrap(), "--threads", "1"]).output().unwrap();
     assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
     assert!(out.join("policy.json").exists());
+    let after = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    assert!(after.starts_with(&before) && after.len() > before.len(), "{before}\n---\n{after}");
 }

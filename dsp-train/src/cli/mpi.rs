@@ -59,8 +59,8 @@ const SETUP_TAG: i32 = 0;
 /// The shortest and the longest wait between probes for replies.
 const MIN_WAIT: Duration = Duration::from_micros(20);
 const MAX_WAIT: Duration = Duration::from_micros(200);
-/// Chunks in flight per worker: one being scored, one waiting, so that no worker idles
-/// between chunks.
+/// Chunks in flight per worker: one being scored, one waiting (taken off the wire by the
+/// worker's receiving thread), so that no worker idles between chunks.
 const IN_FLIGHT: usize = 2;
 
 /// MPI for the `search` command: initialized before the search, finalized when dropped.
@@ -169,6 +169,7 @@ impl MpiRemote {
     fn serve_chunks<R: serde::de::DeserializeOwned>(
         &self,
         claims: &Claims,
+        chunk: usize,
         count: usize,
         size: &dyn Fn(usize) -> usize,
         message: &dyn Fn(Range<usize>) -> ToWorker,
@@ -178,11 +179,6 @@ impl MpiRemote {
         // A tag per queue: restarts score their batches at the same time, and constant
         // optimization runs a generation's candidates at once.
         let tag = 1 + self.next_tag.fetch_add(1, Ordering::Relaxed) % 30_000;
-        // At least a worker's threads' worth, and few enough messages that cheap items (a
-        // Pendulum episode takes microseconds) are not all round trips: about eight chunks
-        // per rank and queue.
-        let ranks = self.workers.len() + 1;
-        let chunk = self.chunk.max(claims.len() / (8 * ranks));
         let mut in_flight: Vec<VecDeque<(Range<usize>, Instant)>> = vec![VecDeque::new(); self.workers.len()];
         // Waiting backs off from 20 to 200 microseconds between probes: a sleep and a clock
         // read per probe took 8% of the CPU of a 2-rank LunarLander search at a fixed 50.
@@ -220,6 +216,11 @@ impl MpiRemote {
             let Some((range, _)) = in_flight[worker].pop_front() else {
                 abort(&world, &format!("rank {from} answered a chunk it was not given"));
             };
+            // The next chunk's wait starts now: until the worker had answered this one, it
+            // was not working on it.
+            if let Some((_, started)) = in_flight[worker].front_mut() {
+                *started = Instant::now();
+            }
             let results: Vec<R> = match postcard::from_bytes(&bytes) {
                 Ok(o) => o,
                 Err(e) => abort(&world, &format!("rank {from}'s reply does not decode: {e}")),
@@ -275,7 +276,12 @@ impl Remote for MpiRemote {
                 .collect();
             ToWorker::Work { threshold: job.shared_threshold(), items }
         };
-        self.serve_chunks(job.claims(), EXPRESSIONS, &|_| 1, &message, &|i, outcome: Outcome| job.complete(i, outcome));
+        // At least a worker's threads' worth, and few enough messages that cheap expressions
+        // (a Pendulum one scores in a fraction of a millisecond) are not all round trips:
+        // about eight chunks per rank and batch.
+        let chunk = self.chunk.max(job.claims().len() / (8 * (self.workers.len() + 1)));
+        let complete = |i, outcome: Outcome| job.complete(i, outcome);
+        self.serve_chunks(job.claims(), chunk, EXPRESSIONS, &|_| 1, &message, &complete);
     }
 
     fn serve_episodes(&self, episodes: &Episodes<'_>) {
@@ -289,9 +295,17 @@ impl Remote for MpiRemote {
             ToWorker::Episodes { tasks }
         };
         let seeds = |i| episodes.task(i).1.len();
-        self.serve_chunks(episodes.claims(), EPISODES, &seeds, &message, &|i, returns: Vec<f64>| {
+        let complete = |i, returns: Vec<f64>| {
+            if returns.len() != seeds(i) {
+                let world = SimpleCommunicator::world();
+                abort(&world, &format!("a worker answered {} of a task's {} episodes", returns.len(), seeds(i)));
+            }
             episodes.complete(i, returns)
-        });
+        };
+        // Two tasks (of up to 16 episodes) per worker thread: a chunk of a costly
+        // environment's episodes then takes about as long as a batch's chunk, well inside
+        // the timeout, and rank 0's threads take the rest of the queue.
+        self.serve_chunks(episodes.claims(), 2 * self.chunk, EPISODES, &seeds, &message, &complete);
     }
 
     fn start_round(&self, k: usize, records: &[RoundRecord]) -> Result<(), String> {
@@ -346,12 +360,26 @@ pub fn worker(pool: &rayon::ThreadPool) {
     let mut search = None;
     let mut workers = Vec::new();
     let mut envs: Vec<Box<dyn Env>> = Vec::new();
-    loop {
-        let (bytes, status) = root.receive_vec::<u8>();
-        let message: ToWorker = match postcard::from_bytes(&bytes) {
-            Ok(m) => m,
-            Err(e) => abort(&world, &format!("a message from rank 0 does not decode: {e}")),
-        };
+    // A thread of its own receives, so that rank 0's sends complete while this rank scores:
+    // a message above MPI's eager limit is only sent once its receive is posted, and rank 0
+    // fills every worker's chunks in turn.
+    let (inbox, messages) = std::sync::mpsc::channel::<(ToWorker, i32)>();
+    std::thread::spawn(move || {
+        let world = SimpleCommunicator::world();
+        loop {
+            let (bytes, status) = world.process_at_rank(0).receive_vec::<u8>();
+            let message: ToWorker = match postcard::from_bytes(&bytes) {
+                Ok(m) => m,
+                Err(e) => abort(&world, &format!("a message from rank 0 does not decode: {e}")),
+            };
+            let stop = matches!(message, ToWorker::Stop);
+            if inbox.send((message, status.tag())).is_err() || stop {
+                return;
+            }
+        }
+    });
+    // The receiving thread only ends after passing on Stop.
+    while let Ok((message, tag)) = messages.recv() {
         match message {
             ToWorker::Search { env, config, anchor } => match set_up(&env, &config, &anchor) {
                 Ok(r) => rounds = Some(r),
@@ -395,7 +423,7 @@ pub fn worker(pool: &rayon::ThreadPool) {
                 let outcomes: Vec<Outcome> =
                     results.into_iter().filter_map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
                 let bytes = postcard::to_stdvec(&outcomes).unwrap_or_default();
-                root.send_with_tag(&bytes[..], status.tag());
+                root.send_with_tag(&bytes[..], tag);
             }
             ToWorker::Episodes { tasks } => {
                 let Some(r) = &rounds else { abort(&world, "episodes before the search") };
@@ -423,21 +451,22 @@ pub fn worker(pool: &rayon::ThreadPool) {
                     }
                 }
                 let next = AtomicUsize::new(0);
-                let results: Vec<Mutex<Vec<f64>>> = tasks.iter().map(|_| Mutex::new(Vec::new())).collect();
+                let results: Vec<Mutex<Option<Vec<f64>>>> = tasks.iter().map(|_| Mutex::new(None)).collect();
                 pool.install(|| {
                     envs.par_iter_mut().for_each(|env| {
                         loop {
                             let i = next.fetch_add(1, Ordering::Relaxed);
                             let (Some(hybrid), Some((_, seeds))) = (hybrids.get(i), tasks.get(i)) else { break };
                             let returns = evaluate::run_seeds(env.as_mut(), hybrid, seeds);
-                            *results[i].lock().unwrap_or_else(|e| e.into_inner()) = returns;
+                            *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(returns);
                         }
                     })
                 });
+                // Every task was taken by some thread, so every result is there.
                 let returns: Vec<Vec<f64>> =
-                    results.into_iter().map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
+                    results.into_iter().filter_map(|r| r.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
                 let bytes = postcard::to_stdvec(&returns).unwrap_or_default();
-                root.send_with_tag(&bytes[..], status.tag());
+                root.send_with_tag(&bytes[..], tag);
             }
             ToWorker::Stop => return,
         }
