@@ -133,21 +133,20 @@ pub fn mean_return_on(
     }
 }
 
-/// Fits the constants of the actions `dims` of `policy` together to the mean return over
-/// `seeds` (one CMA-ES run over all their parameters: in a multi-action policy the dimensions
-/// interact, and the ones found early were fitted against the anchor, not against each other).
-/// A generation's candidates are scored at once, on this process's threads and `remote`'s
-/// processes (the same figures as one at a time: CMA-ES ranks them after all are scored).
-/// After every CMA-ES generation `progress` gets the objective evaluations done and returns
-/// whether to go on; `None` if it said stop.
+/// Fits the constants of the actions `dims` of `policy` together to maximize `score` (the mean
+/// return over the fitting episodes, [`mean_return_on`]): one CMA-ES run over all their
+/// parameters, since in a multi-action policy the dimensions interact, and the ones found
+/// early were fitted against the anchor, not against each other. A generation's candidates
+/// are scored concurrently (the same figures as one at a time: CMA-ES ranks them after all are
+/// scored), so `score` may spread their episodes over threads and processes. After every
+/// CMA-ES generation `progress` gets the objective evaluations done and returns whether to go
+/// on; `None` if it said stop.
 pub fn optimize(
     policy: &PolicyFile,
     dims: &[usize],
-    registration: &Registration,
-    seeds: &[u64],
+    score: &(dyn Fn(&PolicyFile) -> f64 + Sync),
     evaluations: usize,
     seed: u64,
-    remote: Option<&dyn Remote>,
     progress: &dyn Fn(usize) -> bool,
 ) -> Result<Option<Optimized>, EvalError> {
     let forms: Vec<SumForm> = dims.iter().map(|&d| SumForm::of(&policy.actions[d])).collect();
@@ -162,7 +161,6 @@ pub fn optimize(
         }
         Some(candidate)
     };
-    let score = |p: &PolicyFile| mean_return_on(p, registration, seeds, remote);
     let before = score(policy);
     let start: Vec<f64> = forms.iter().flat_map(|f| f.initial()).collect();
     let unchanged =

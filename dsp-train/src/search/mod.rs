@@ -583,16 +583,8 @@ impl Search {
             observer.stage(stage(done));
             !observer.should_stop()
         };
-        let result = constants::optimize(
-            &start,
-            &dims,
-            &self.registration,
-            &seeds,
-            evaluations,
-            c.seed,
-            self.remote(),
-            &progress,
-        )?;
+        let score = |p: &PolicyFile| constants::mean_return_on(p, &self.registration, &seeds, self.remote());
+        let result = constants::optimize(&start, &dims, &score, evaluations, c.seed, &progress)?;
         let Some(result) = result else { return Ok(None) };
         let v = &c.validation;
         observer.stage(Stage::Validation { episodes: v.episodes });
