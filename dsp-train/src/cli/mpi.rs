@@ -366,8 +366,18 @@ pub fn worker(pool: &rayon::ThreadPool) {
     let (inbox, messages) = std::sync::mpsc::channel::<(ToWorker, i32)>();
     std::thread::spawn(move || {
         let world = SimpleCommunicator::world();
+        let mut wait = MIN_WAIT;
         loop {
-            let (bytes, status) = world.process_at_rank(0).receive_vec::<u8>();
+            // Probing with a backoff, not a blocking receive: Open MPI's blocking receive
+            // spins, and a spinning thread took a core from the scoring threads (2 ranks of 1
+            // thread needed 62-66 s for the LunarLander round in docs/mpi.md instead of 44-45).
+            let Some(probed) = world.process_at_rank(0).immediate_matched_probe() else {
+                std::thread::sleep(wait);
+                wait = (wait * 2).min(MAX_WAIT);
+                continue;
+            };
+            wait = MIN_WAIT;
+            let (bytes, status) = probed.matched_receive_vec::<u8>();
             let message: ToWorker = match postcard::from_bytes(&bytes) {
                 Ok(m) => m,
                 Err(e) => abort(&world, &format!("a message from rank 0 does not decode: {e}")),
