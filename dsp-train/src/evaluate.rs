@@ -56,12 +56,18 @@ pub fn check_fits(policy: &PolicyFile, registration: &Registration) -> Result<()
     make_fitting(policy.observation_size, policy.action_bounds.len(), registration).map(|_| ())
 }
 
-/// The environment, if a policy reading `inputs` values and writing `actions` fits it.
-fn make_fitting(inputs: usize, actions: usize, registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
+/// The environment, if this build has it.
+fn make(registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
     let env = registration.make().ok_or_else(|| EnvError::NeedsFeature {
         id: registration.qualified_id(),
         feature: registration.feature.unwrap_or("?"),
     })?;
+    Ok(env)
+}
+
+/// The environment, if a policy reading `inputs` values and writing `actions` fits it.
+fn make_fitting(inputs: usize, actions: usize, registration: &Registration) -> Result<Box<dyn Env>, EvalError> {
+    let env = make(registration)?;
     check_sizes(inputs, actions, registration, env.spec())?;
     Ok(env)
 }
@@ -212,10 +218,7 @@ pub fn run_tasks(
     if tasks.is_empty() {
         return Ok(Vec::new());
     }
-    let env = registration.make().ok_or_else(|| EnvError::NeedsFeature {
-        id: registration.qualified_id(),
-        feature: registration.feature.unwrap_or("?"),
-    })?;
+    let env = make(registration)?;
     for (hybrid, _) in tasks {
         check_sizes(hybrid.observation_size, hybrid.sources.len(), registration, env.spec())?;
         if let Some(anchor) = &hybrid.anchor {
