@@ -67,6 +67,39 @@ pub struct SearchConfig {
     pub checkpoint_every: usize,
     /// Multi-action policies: the anchor, the order of the rounds, fixed dimensions.
     pub anchoring: AnchoringConfig,
+    /// Each round's generator first trained to imitate the anchor (symbolic regression on the
+    /// anchor's own trajectories), before the closed-loop search.
+    pub warm_start: WarmStart,
+}
+
+/// A warm start from the anchor (docs/anchoring.md, "Warm start"): before a round's first
+/// iteration, the round's frame (the anchor acting in the searched dimension) runs `episodes`
+/// episodes on seeds `first_seed + i`; every step's observation and the anchor's action in that
+/// dimension (clipped to its bounds) is a sample. Each restart's generator then runs `budget`
+/// expressions of the same search on the reward `1 / (1 + NRMSE)` of a candidate's actions
+/// against those samples: no environment steps. The closed-loop search continues from that
+/// generator (a fresh optimizer, an empty hall of fame), and the regression's `seeded` best fits
+/// are scored in closed loop first, entering the hall of fame and the front.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WarmStart {
+    /// Whether rounds start warm; needs an anchor.
+    pub enabled: bool,
+    /// Episodes of the anchor recorded.
+    pub episodes: usize,
+    /// Their first seed, disjoint from the training, validation and evaluation seeds.
+    pub first_seed: u64,
+    /// Expressions the regression samples per restart, a multiple of the batch size (rounded
+    /// down, as the budget is).
+    pub budget: usize,
+    /// The regression's best fits (its hall of fame's first) scored in closed loop.
+    pub seeded: usize,
+}
+
+impl Default for WarmStart {
+    fn default() -> Self {
+        WarmStart { enabled: false, episodes: 10, first_seed: 3_000_000, budget: 20_000, seeded: 20 }
+    }
 }
 
 /// Priority queue training, as the reference code's `PQTPolicyOptimizer` and `train.py` do it:
@@ -268,6 +301,7 @@ impl Default for SearchConfig {
             hall_of_fame: 20,
             checkpoint_every: 25,
             anchoring: AnchoringConfig::default(),
+            warm_start: WarmStart::default(),
         }
     }
 }
@@ -430,7 +464,7 @@ impl SearchConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         // Counts come from files and flags; beyond these limits a search would not end in any
         // reasonable time, and its buffers would exhaust memory before it started.
-        let limits: [(&str, usize, usize, usize); 12] = [
+        let limits: [(&str, usize, usize, usize); 15] = [
             ("restarts", self.restarts, 1, LIMITS.restarts),
             ("batch_size", self.batch_size, 2, LIMITS.batch_size),
             ("budget", self.budget, 1, LIMITS.budget),
@@ -443,6 +477,9 @@ impl SearchConfig {
             ("early_stop.patience", self.early_stop.patience, 0, LIMITS.budget),
             ("hall_of_fame", self.hall_of_fame, 1, LIMITS.hall_of_fame),
             ("checkpoint_every", self.checkpoint_every, 1, usize::MAX),
+            ("warm_start.episodes", self.warm_start.episodes, 1, LIMITS.episodes),
+            ("warm_start.budget", self.warm_start.budget, 1, LIMITS.budget),
+            ("warm_start.seeded", self.warm_start.seeded, 0, LIMITS.hall_of_fame),
         ];
         for (path, value, min, max) in limits {
             if value < min || value > max {
@@ -501,6 +538,24 @@ impl SearchConfig {
                 format!("validation seeds {validation:?} overlap the training {train:?} or evaluation seeds {eval:?}"),
             ));
         }
+        if self.warm_start.enabled {
+            let w = &self.warm_start;
+            if w.budget < self.batch_size {
+                return Err(bad(
+                    "warm_start.budget",
+                    format!("{} is less than one batch ({})", w.budget, self.batch_size),
+                ));
+            }
+            let warm = seed_range("warm_start.first_seed", w.first_seed, w.episodes)?;
+            if [&train, &eval, &validation].iter().any(|r| warm.start < r.end && r.start < warm.end) {
+                return Err(bad(
+                    "warm_start.first_seed",
+                    format!(
+                        "warm start seeds {warm:?} overlap the training {train:?}, validation {validation:?} or evaluation seeds {eval:?}"
+                    ),
+                ));
+            }
+        }
         let p = &self.prior;
         if p.min_length == 0 || p.min_length > p.max_length {
             return Err(bad(
@@ -531,7 +586,12 @@ impl SearchConfig {
         self.validate()?;
         check_library(&self.library.ops, &self.library.constants, spec.observation_size)
             .map_err(|e| bad("library", e.to_string()))?;
-        self.anchoring.resolve(spec, has_anchor)?;
+        let order = self.anchoring.resolve(spec, has_anchor)?;
+        // A warm start imitates the anchor in the searched dimension; without one (a
+        // single-action environment, `anchor: none`) there is nothing to imitate.
+        if self.warm_start.enabled && (!has_anchor || order.rounds.is_empty()) {
+            return Err(bad("warm_start.enabled", "a warm start imitates the anchor, but the search has none"));
+        }
         Ok(())
     }
 

@@ -221,3 +221,90 @@ fn an_anchor_that_does_not_fit_is_refused() {
     let err = Plan::new(&spec, &AnchoringConfig::default(), Some(anchor())).unwrap_err();
     assert!(err.message.contains("reads 2 observations"), "{err}");
 }
+
+/// A stop request from the start: what a signal during the warm start looks like.
+struct StopAtOnce;
+
+impl Observer for StopAtOnce {
+    fn iteration(&self, _: &RunState, _: &Library) {}
+    fn checkpoint(&self, _: &RunState) {}
+    fn should_stop(&self) -> bool {
+        true
+    }
+}
+
+#[test]
+fn a_warm_start_imitates_the_anchor_and_seeds_the_closed_loop_search() {
+    let mut config = config();
+    config.warm_start.enabled = true;
+    config.warm_start.episodes = 6;
+    config.warm_start.budget = 2000;
+    config.warm_start.seeded = 5;
+    let spec = Toy::new().spec.clone();
+    let anchoring = AnchoringConfig { anchor: "file".into(), ..AnchoringConfig::default() };
+    let plan = Plan::new(&spec, &anchoring, Some(anchor())).unwrap();
+    let search = Search::round(registration(), config.clone(), plan.start.clone(), 0).unwrap();
+
+    let mut states = search.initial_states();
+    let fresh = states.clone();
+    search.warm_start(&mut states, &dsp_train::search::run::Silent).unwrap();
+    for (state, cold) in states.iter().zip(&fresh) {
+        let w = state.warm_start.as_ref().expect("every restart is warmed");
+        assert_eq!(w.samples, 6 * STEPS);
+        assert_eq!(w.expressions, 2000);
+        // 2 tanh(x) on |x| < 0.9 is close to a short expression (2 x, or x + tanh-like terms).
+        assert!(w.best_nrmse < 0.2, "restart {}: NRMSE {}", state.restart, w.best_nrmse);
+        assert_eq!(w.seeded, 5);
+        // The closed-loop search starts over from the trained generator.
+        assert_eq!((state.iteration, state.log.len()), (0, 0));
+        assert_ne!(state.generator.params(), cold.generator.params());
+        // The seeded fits are in the hall of fame with their closed-loop rewards.
+        assert_eq!(state.hall.entries.len(), 5);
+        assert_eq!(state.best().unwrap().reward, w.best_seeded_reward);
+        for e in &state.hall.entries {
+            let mut worker = dsp_train::search::run::Scorer::worker(search.scorer());
+            let exact =
+                dsp_train::search::run::Scorer::score(search.scorer(), &mut worker, &e.tokens, &|| f64::NEG_INFINITY);
+            assert_eq!(exact, dsp_train::search::run::Outcome::Exact(e.reward));
+        }
+    }
+
+    // The same again, and with one thread: the same generators, bit for bit.
+    let mut again = search.initial_states();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    pool.install(|| search.warm_start(&mut again, &dsp_train::search::run::Silent)).unwrap();
+    for (a, b) in states.iter().zip(&again) {
+        assert_eq!(a.generator.params(), b.generator.params());
+        assert_eq!(a.hall, b.hall);
+    }
+    // Warmed states are not warmed twice.
+    let before = again.clone();
+    search.warm_start(&mut again, &dsp_train::search::run::Silent).unwrap();
+    assert!(again.iter().zip(&before).all(|(a, b)| a.generator.params() == b.generator.params()));
+
+    // A stop during the warm start leaves the states as they were.
+    let mut stopped = search.initial_states();
+    search.warm_start(&mut stopped, &StopAtOnce).unwrap();
+    assert!(stopped.iter().all(|s| s.warm_start.is_none() && s.hall.entries.is_empty()));
+
+    // The round then runs from the warm states and finds the optimum.
+    search.run(&mut states, &dsp_train::search::run::Silent);
+    let (_, best) = search.best(&states).unwrap();
+    assert!(
+        is_twice(&search.library.expr(&best.tokens), 0),
+        "{}",
+        dsp_codegen::infix::print(&search.library.expr(&best.tokens))
+    );
+}
+
+#[test]
+fn a_warm_start_needs_an_anchor() {
+    let mut config = config();
+    config.warm_start.enabled = true;
+    let err = config.validate_for(&Toy::new().spec, false).unwrap_err();
+    assert_eq!(err.path, "warm_start.enabled");
+    let mut config = dsp_train::config::SearchConfig::default();
+    config.warm_start.enabled = true;
+    config.warm_start.first_seed = config.train_seed + 3;
+    assert_eq!(config.validate().unwrap_err().path, "warm_start.first_seed");
+}

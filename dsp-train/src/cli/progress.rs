@@ -212,6 +212,11 @@ pub fn describe(stage: Stage) -> String {
         Stage::HeldOutOptimized { episodes } => {
             format!("held-out evaluation of the optimized policy: {episodes} episodes")
         }
+        Stage::WarmStart { episodes, expressions } => {
+            format!(
+                "warm start: {episodes} episodes of the anchor, then {expressions} expressions fitted to its actions"
+            )
+        }
         Stage::ValidatingFinalists { finalists, episodes } => {
             format!("{finalists} finalists on {episodes} validation episodes each")
         }

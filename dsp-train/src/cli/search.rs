@@ -430,6 +430,21 @@ impl Host for CliHost {
         if rounds > 1 {
             say!("round {}/{rounds}: dimension {} of {}", k + 1, search.dim + 1, search.spec.qualified_id());
         }
+        for state in states.iter().filter(|s| s.iteration == 0) {
+            if let Some(w) = &state.warm_start {
+                say!(
+                    "warm start, restart {}: best fit {} (NRMSE {:.4} on {} samples, {} expressions); its {} best fits in closed loop: best {:.3} ({:.1} s)",
+                    state.restart,
+                    dsp_codegen::infix::print(&search.library.expr(&w.best)),
+                    w.best_nrmse,
+                    w.samples,
+                    w.expressions,
+                    w.seeded,
+                    w.best_seeded_reward,
+                    w.seconds
+                );
+            }
+        }
         let label = if rounds > 1 { format!("round {}/{rounds} a{}  ", k + 1, search.dim + 1) } else { String::new() };
         let dir = self.round_dir(k, search);
         self.progress =

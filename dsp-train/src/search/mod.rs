@@ -16,6 +16,7 @@ pub mod rounds;
 pub mod run;
 pub mod simplify;
 pub mod validation;
+pub mod warm_start;
 
 use rayon::prelude::*;
 
@@ -194,6 +195,70 @@ impl Search {
     /// Fresh states for every restart.
     pub fn initial_states(&self) -> Vec<RunState> {
         (0..self.config.restarts).map(|r| RunState::new(&self.config, &self.library, r)).collect()
+    }
+
+    /// The warm start ([`crate::config::WarmStart`]) of every restart that has neither had one
+    /// nor done an iteration; nothing without a warm start configured or when the searched
+    /// dimension is not the anchor's. Stopped by `observer` midway, it leaves the states as they
+    /// were (a resume does it again, with the same result).
+    pub fn warm_start(&self, states: &mut [RunState], observer: &dyn Observer) -> Result<(), SearchError> {
+        let w = &self.config.warm_start;
+        if !w.enabled || self.frame.sources[self.dim] != Source::Anchor {
+            return Ok(());
+        }
+        let cold: Vec<usize> =
+            (0..states.len()).filter(|&i| states[i].iteration == 0 && states[i].warm_start.is_none()).collect();
+        if cold.is_empty() {
+            return Ok(());
+        }
+        let started = std::time::Instant::now();
+        let mut fit_config = self.config.clone();
+        fit_config.budget = w.budget;
+        fit_config.early_stop.enabled = false;
+        observer.stage(Stage::WarmStart {
+            episodes: w.episodes,
+            expressions: fit_config.iterations() * fit_config.batch_size,
+        });
+        let seeds: Vec<u64> = (0..w.episodes as u64).map(|i| w.first_seed + i).collect();
+        let demonstrations = warm_start::Demonstrations::record(&self.frame, self.dim, &self.registration, &seeds);
+        let samples = demonstrations.len();
+        let imitation = warm_start::Imitation::new(self.library.clone(), self.frame.bounds[self.dim], demonstrations);
+        // The regression of each restart, in lockstep as the closed-loop runs go.
+        let mut warmed: Vec<(RunState, RewardCache)> =
+            cold.iter().map(|&i| (states[i].clone(), RewardCache::new())).collect();
+        while warmed.iter().any(|(s, _)| !s.is_done(&fit_config)) {
+            if observer.should_stop() {
+                return Ok(());
+            }
+            warmed.par_iter_mut().filter(|(s, _)| !s.is_done(&fit_config)).for_each(|(state, cache)| {
+                run::iterate(&fit_config, &self.library, &self.prior, &imitation, None, state, cache, None);
+            });
+        }
+        for ((mut state, _), &i) in warmed.into_iter().zip(&cold) {
+            let Some(best) = state.best().cloned() else { return Err(SearchError::NothingEvaluated) };
+            let fits: Vec<Vec<u8>> = state.hall.entries.iter().take(w.seeded).map(|e| e.tokens.clone()).collect();
+            let expressions = state.iteration * fit_config.batch_size;
+            state.keep_only_generator(&self.config);
+            let rewards =
+                run::offer_scored(&self.config, &self.library, &self.reward, &mut state, &fits, self.remote());
+            state.warm_start = Some(warm_start::WarmStartRecord {
+                samples,
+                expressions,
+                best_nrmse: imitation.fit(&best.tokens, &mut Vec::new()).1,
+                best: best.tokens,
+                seeded: rewards.len(),
+                best_seeded_reward: rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                seconds: 0.0,
+            });
+            states[i] = state;
+        }
+        let seconds = started.elapsed().as_secs_f64();
+        for &i in &cold {
+            if let Some(record) = states[i].warm_start.as_mut() {
+                record.seconds = seconds;
+            }
+        }
+        Ok(())
     }
 
     /// Runs (or continues) every restart. The restarts advance in lockstep, one iteration each

@@ -116,9 +116,10 @@ impl Rounds {
                 }
                 None => search.initial_states(),
             };
+            search.warm_start(&mut states, &*host)?;
             // A resumed round's wall time includes what it spent before the interruption:
             // restarts run in lockstep, so each one's logged time is the round's.
-            let spent_before = states.iter().filter_map(|s| s.log.last()).map(|l| l.seconds).fold(0.0, f64::max);
+            let spent_before = states.iter().map(RunState::seconds).fold(0.0, f64::max);
             let started = Instant::now();
             let iterations_before: usize = states.iter().map(|s| s.iteration).sum();
             host.round_started(k, n, &search, &states);

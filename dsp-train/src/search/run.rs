@@ -14,6 +14,7 @@ use super::front::{self, Front};
 use super::generator::{Adam, Generator};
 use super::library::Library;
 use super::prior::Prior;
+use super::warm_start::WarmStartRecord;
 use crate::config::SearchConfig;
 use crate::remote::{Claims, Remote};
 
@@ -110,6 +111,8 @@ pub struct RunState {
     pub stopped_early: bool,
     /// One row per iteration done.
     pub log: Vec<IterationLog>,
+    /// The warm start this run began from, if it had one ([`crate::config::WarmStart`]).
+    pub warm_start: Option<WarmStartRecord>,
 }
 
 impl RunState {
@@ -131,7 +134,28 @@ impl RunState {
             front_changed: 0,
             stopped_early: false,
             log: Vec::new(),
+            warm_start: None,
         }
+    }
+
+    /// The run's seconds so far: its last logged iteration's, or its warm start's before the
+    /// first iteration.
+    pub fn seconds(&self) -> f64 {
+        self.log.last().map(|l| l.seconds).or(self.warm_start.as_ref().map(|w| w.seconds)).unwrap_or(0.0)
+    }
+
+    /// Forgets everything the run learned but its generator's parameters and where its random
+    /// stream stands: a fresh optimizer, nothing scored, no iteration done. What a warm start
+    /// leaves for the closed-loop search, whose rewards are on another scale.
+    pub fn keep_only_generator(&mut self, config: &SearchConfig) {
+        self.iteration = 0;
+        self.adam = Adam::new(self.generator.params().len(), config.learning_rate);
+        self.hall = HallOfFame::default();
+        self.front = Front::default();
+        self.queue.clear();
+        self.front_changed = 0;
+        self.stopped_early = false;
+        self.log.clear();
     }
 
     /// Whether the run has nothing left to do: its budget spent, or stopped early.
@@ -186,6 +210,13 @@ pub enum Stage {
     HeldOutOptimized {
         /// How many held-out episodes.
         episodes: usize,
+    },
+    /// A round's warm start: the anchor's episodes recorded, the regression on them.
+    WarmStart {
+        /// Episodes of the anchor recorded.
+        episodes: usize,
+        /// Expressions the regression samples per restart.
+        expressions: usize,
     },
     /// A round's finalists scored on the validation episodes.
     ValidatingFinalists {
@@ -467,6 +498,40 @@ fn push_queue(queue: &mut Vec<Scored>, k: usize, tokens: &[u8], reward: f64) {
     queue.truncate(k);
 }
 
+/// Scores `candidates` exactly (nothing screened) and offers them to the run's hall of fame,
+/// front and queue as if they had been sampled; no gradient step, no iteration. Returns their
+/// rewards, in order.
+pub fn offer_scored<S: Scorer>(
+    config: &SearchConfig,
+    library: &Library,
+    scorer: &S,
+    state: &mut RunState,
+    candidates: &[Vec<u8>],
+    remote: Option<&dyn Remote>,
+) -> Vec<f64> {
+    let batch: Vec<&[u8]> = candidates.iter().map(Vec::as_slice).collect();
+    // A threshold no reward reaches before all are known: every candidate is scored exactly.
+    let k = batch.len() + 1;
+    let (outcomes, _) =
+        score_batch(scorer, &batch, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, &mut RewardCache::new(), remote);
+    let rewards: Vec<f64> = outcomes
+        .iter()
+        .map(|o| match o {
+            Outcome::Exact(r) => *r,
+            Outcome::Below(_) => unreachable!("a threshold of negative infinity screens nothing"),
+        })
+        .collect();
+    for (tokens, &r) in batch.iter().zip(&rewards) {
+        state.hall.offer(config.hall_of_fame, tokens, r);
+        let (complexity, divisions) = (front::complexity(library, tokens), front::divisions(library, tokens));
+        state.front.offer(tokens, r, complexity, divisions);
+        if let Some(q) = &config.pqt {
+            push_queue(&mut state.queue, q.k, tokens, r);
+        }
+    }
+    rewards
+}
+
 /// Runs iterations until the budget is spent or the observer asks to stop: one run alone.
 #[allow(clippy::too_many_arguments)]
 pub fn run<S: Scorer>(
@@ -503,7 +568,7 @@ pub fn iterate<S: Scorer>(
     remote: Option<&dyn Remote>,
 ) {
     let start = Instant::now();
-    let spent = state.log.last().map_or(0.0, |l| l.seconds);
+    let spent = state.seconds();
     let m = config.batch_size;
     // The quantile is the k-th largest reward of the batch (numpy's "higher" interpolation).
     let k = m - ((1.0 - config.epsilon) * (m - 1) as f64).ceil() as usize;
