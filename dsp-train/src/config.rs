@@ -50,6 +50,9 @@ pub struct SearchConfig {
     /// The first training seed (see `train_episodes`); constant optimization also uses seeds
     /// from here.
     pub train_seed: u64,
+    /// Training episodes that stop making progress end early; `None` (the default) runs every
+    /// training episode to its end, as the reference does.
+    pub stall: Option<Stall>,
     /// Scale rewards to `(R - r_min)/(r_max - r_min)` with the environment's reference scale
     /// before the policy gradient, as the reference trainer does.
     pub scale_rewards: bool,
@@ -100,6 +103,21 @@ impl Default for WarmStart {
     fn default() -> Self {
         WarmStart { enabled: false, episodes: 10, first_seed: 3_000_000, budget: 20_000, seeded: 20 }
     }
+}
+
+/// Ending a training episode that has stopped making progress (docs/training.md, "Stalled
+/// episodes"), a departure from the reference: once the return over an episode's last `window`
+/// steps is at most `min_return`, the episode ends there and its return so far counts. A walker
+/// that stands still would otherwise run its full 1600 steps for a reward near zero. Only the
+/// search's training episodes end early: validation, constant optimization and the held-out
+/// evaluation run every episode to its end, so the finalists are compared on whole episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stall {
+    /// Steps the return is summed over, at least 1.
+    pub window: usize,
+    /// The most that return may be for the episode to end; finite.
+    pub min_return: f64,
 }
 
 /// Priority queue training, as the reference code's `PQTPolicyOptimizer` and `train.py` do it:
@@ -293,6 +311,7 @@ impl Default for SearchConfig {
             },
             train_episodes: 10,
             train_seed: 1_000_000,
+            stall: None,
             scale_rewards: true,
             constant_optimization: ConstantOptimization::default(),
             evaluation: EvaluationConfig::default(),
@@ -375,7 +394,9 @@ impl SearchConfig {
             c.restarts = 2;
             c.budget = 50_000;
         }
-        if env_id.contains("BipedalWalker") {
+        // Hopper's episodes run up to 1000 Bullet steps (12,000 steps/s alone, 19 expressions
+        // per second in the bench, close to the walker's rates): the walker's budget.
+        if env_id.contains("BipedalWalker") || env_id.contains("Hopper") {
             c.restarts = 2;
             c.budget = 10_000;
             c.constant_optimization.episodes = 20;
@@ -510,6 +531,14 @@ impl SearchConfig {
         }
         if self.hidden == 0 || self.hidden > 1024 {
             return Err(bad("hidden", "must be 1 to 1024"));
+        }
+        if let Some(stall) = &self.stall {
+            if stall.window == 0 || stall.window > LIMITS.episode_steps {
+                return Err(bad("stall.window", format!("{}: must be 1 to {}", stall.window, LIMITS.episode_steps)));
+            }
+            if !stall.min_return.is_finite() {
+                return Err(bad("stall.min_return", "must be a finite number"));
+            }
         }
         if let Some(q) = &self.pqt {
             if q.k == 0 || q.k > LIMITS.hall_of_fame {
@@ -874,6 +903,8 @@ pub struct Limits {
     pub hall_of_fame: usize,
     /// The most [`LibraryConfig::constants`].
     pub constants: usize,
+    /// The longest [`Stall::window`], in steps.
+    pub episode_steps: usize,
 }
 
 /// The limits [`SearchConfig::validate`] enforces.
@@ -885,6 +916,7 @@ pub const LIMITS: Limits = Limits {
     evaluations: 100_000_000,
     hall_of_fame: 100_000,
     constants: 64,
+    episode_steps: 1_000_000,
 };
 
 /// The seeds `first..first + count`, or an error at `path` if they pass 2^64 - 1.

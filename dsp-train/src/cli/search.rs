@@ -488,7 +488,8 @@ impl Host for CliHost {
             );
         } else {
             say!(
-                "found a1 = {}  train {:.3}  held-out {:.3} (std {:.3})",
+                "found a{} = {}  train {:.3}  held-out {:.3} (std {:.3})",
+                record.dim,
                 record.expr,
                 record.train_reward,
                 result.heldout.mean,

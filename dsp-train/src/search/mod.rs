@@ -159,7 +159,8 @@ impl Search {
         }
         let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)?;
         let prior = Prior::new(&library, config.prior.clone());
-        let reward = RewardFunction::new(registration, library.clone(), &frame, dim, config.train_seeds());
+        let reward =
+            RewardFunction::new(registration, library.clone(), &frame, dim, config.train_seeds(), config.stall.clone());
         Ok(Search { config, registration, spec, library, frame, dim, prior, reward, remote: None })
     }
 

@@ -13,6 +13,7 @@ use std::sync::{Arc, Mutex};
 
 use super::library::Library;
 use super::run::{Outcome, Scorer};
+use crate::config::Stall;
 use crate::env::{Env, Registration};
 use crate::hybrid::{Assembly, Hybrid};
 
@@ -27,6 +28,7 @@ pub struct RewardFunction {
     assembly: Assembly,
     n_actions: usize,
     seeds: Vec<u64>,
+    stall: Option<Stall>,
     ceiling: Option<f64>,
     /// Workers whose batch is done, for the next batch to take: making one costs more than
     /// scoring a cheap expression (a Bullet environment loads its models; 6% of a double
@@ -41,21 +43,25 @@ pub struct Worker {
     actions: Vec<f64>,
     returns: Vec<f64>,
     done: Vec<bool>,
+    /// With a [`Stall`] rule: each lane's return after each of its last `window` steps, a ring.
+    history: Vec<f64>,
 }
 
 impl RewardFunction {
-    /// Rewards for expressions of dimension `dim` of `frame` (whose other dimensions are fixed).
+    /// Rewards for expressions of dimension `dim` of `frame` (whose other dimensions are fixed),
+    /// on episodes from `seeds` that end early under `stall`, if given.
     pub fn new(
         registration: Registration,
         library: Library,
         frame: &Hybrid,
         dim: usize,
         seeds: Vec<u64>,
+        stall: Option<Stall>,
     ) -> RewardFunction {
         let assembly = Assembly::new(frame, library.const_pool(), Some(dim));
         let n_actions = frame.sources.len();
         let idle = Arc::default();
-        let mut f = RewardFunction { registration, library, assembly, n_actions, seeds, ceiling: None, idle };
+        let mut f = RewardFunction { registration, library, assembly, n_actions, seeds, stall, ceiling: None, idle };
         f.ceiling = f.bound_at_reset();
         f
     }
@@ -102,6 +108,7 @@ impl Scorer for RewardFunction {
             actions: vec![0.0; lanes * self.n_actions],
             returns: vec![0.0; lanes],
             done: vec![false; lanes],
+            history: vec![0.0; self.stall.as_ref().map_or(0, |s| lanes * s.window)],
         }
     }
 
@@ -137,6 +144,15 @@ impl Scorer for RewardFunction {
                 if s.done() {
                     w.done[k] = true;
                     active -= 1;
+                } else if let Some(stall) = &self.stall {
+                    // The slot holds the return after step `step - window`: the difference is
+                    // the return of the last `window` steps.
+                    let slot = k * stall.window + step % stall.window;
+                    if step >= stall.window && w.returns[k] - w.history[slot] <= stall.min_return {
+                        w.done[k] = true;
+                        active -= 1;
+                    }
+                    w.history[slot] = w.returns[k];
                 }
             }
             step += 1;
@@ -167,4 +183,78 @@ fn upper_bound(envs: &[Box<dyn Env>], returns: &[f64], done: &[bool]) -> Option<
         total += r + if *d { 0.0 } else { env.return_bound()? };
     }
     Some(total / envs.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Stall;
+    use crate::env::{EnvSpec, ObsPrecision, Step};
+    use crate::hybrid::Source;
+    use crate::search::library::LibraryToken;
+
+    /// Twenty steps; the reward is the action, but only in the first five and the last five:
+    /// the ten steps between earn nothing whatever the policy does.
+    struct Gap {
+        spec: EnvSpec,
+        t: usize,
+    }
+
+    impl Env for Gap {
+        fn spec(&self) -> &EnvSpec {
+            &self.spec
+        }
+        fn reset(&mut self, _seed: u64, obs: &mut [f64]) {
+            self.t = 0;
+            obs[0] = 0.0;
+        }
+        fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Step {
+            let paid = self.t < 5 || self.t >= 15;
+            self.t += 1;
+            obs[0] = self.t as f64;
+            Step { reward: if paid { action[0] } else { 0.0 }, terminated: false, truncated: self.t >= 20 }
+        }
+    }
+
+    fn gap() -> Box<dyn Env> {
+        let spec = EnvSpec {
+            id: "Gap-v0",
+            reference: None,
+            observation_size: 1,
+            action_bounds: vec![(-2.0, 2.0)],
+            max_episode_steps: 20,
+            observation_precision: ObsPrecision::F64,
+            reward_scale: (0.0, 10.0),
+            summary: "rewards at both ends",
+        };
+        Box::new(Gap { spec, t: 0 })
+    }
+
+    fn reward(stall: Option<Stall>) -> (RewardFunction, Vec<u8>) {
+        let library = Library::new(&["add".into()], &[1.0], 1).unwrap();
+        let one = vec![library.index_of(LibraryToken::Const(1.0)).unwrap()];
+        let frame =
+            Hybrid { observation_size: 1, bounds: vec![(-2.0, 2.0)], sources: vec![Source::Zero], anchor: None };
+        (RewardFunction::new(Registration::custom("Gap-v0", gap), library, &frame, 0, vec![1, 2, 3], stall), one)
+    }
+
+    fn score(f: &RewardFunction, tokens: &[u8]) -> Outcome {
+        let mut w = f.worker();
+        f.score(&mut w, tokens, &|| f64::NEG_INFINITY)
+    }
+
+    #[test]
+    fn a_stalled_training_episode_ends_with_its_return_so_far() {
+        let (plain, one) = reward(None);
+        assert_eq!(score(&plain, &one), Outcome::Exact(10.0));
+        // Four steps earning nothing (steps 6 to 9, 1-based) end the episode after its 9th step.
+        let (stalled, one) = reward(Some(Stall { window: 4, min_return: 0.5 }));
+        assert_eq!(score(&stalled, &one), Outcome::Exact(5.0));
+        // A window longer than the gap never sees a return that low: the reward is the plain one.
+        let (patient, one) = reward(Some(Stall { window: 11, min_return: 0.5 }));
+        assert_eq!(score(&patient, &one), Outcome::Exact(10.0));
+        // A window of ten sees exactly the ten empty steps once, after step 15.
+        let (edge, one) = reward(Some(Stall { window: 10, min_return: 0.0 }));
+        assert_eq!(score(&edge, &one), Outcome::Exact(5.0));
+    }
 }
