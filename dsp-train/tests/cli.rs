@@ -208,6 +208,8 @@ fn errors_are_one_line_with_a_non_zero_exit() {
     let seed = write("seed.json", r#"{"train_seed": 18446744073709551610}"#);
     let array = write("array.json", "[7, 1, 2000]");
     let op = write("op.json", r#"{"library": {"ops": ["add", "pow"]}}"#);
+    let stall = write("stall.json", r#"{"stall": {"window": 0, "min_return": 1}}"#);
+    let warm = write("warm.json", r#"{"warm_start": {"enabled": true}}"#);
     let file_in_the_way = write("file", "");
     let out = d.join("out").to_string_lossy().into_owned();
     let blocked = format!("{file_in_the_way}/sub");
@@ -284,6 +286,14 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         ),
         (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &op], "config: library: unknown op \"pow\""),
         (vec!["search", "--env", "Pendulum-v0", "--out", &out, "--threads", "0"], "--threads 0: give at least 1"),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &stall],
+            "config: stall.window: 0: must be 1 to 1000000",
+        ),
+        (
+            vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &warm],
+            "config: warm_start.enabled: a warm start imitates the anchor, but the search has none",
+        ),
         (vec!["bench", "--env", "Nope-v0"], "unknown environment"),
     ];
     for (args, message) in cases {
