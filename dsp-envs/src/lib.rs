@@ -149,10 +149,12 @@ pub trait Env: Send {
     /// observation.
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Step;
 
-    /// An upper bound on the total reward still to come in this episode, from the current state,
-    /// whatever the actions; `None` if the environment cannot bound it. The trainer uses it to
-    /// stop scoring candidates that can no longer matter (docs/training.md), so it must never
-    /// be lower than what an episode can actually still earn.
+    /// An upper bound on the reward still to come in this episode, from the current state,
+    /// whatever the actions, and over any number of the steps to come (a training episode may
+    /// end early, docs/training.md "Stalled episodes"); `None` if the environment cannot bound
+    /// it. The trainer uses it to stop scoring candidates that can no longer matter
+    /// (docs/training.md), so it must never be lower than what any part of the rest of an
+    /// episode can actually earn.
     fn return_bound(&self) -> Option<f64> {
         None
     }

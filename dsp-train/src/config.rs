@@ -95,7 +95,8 @@ pub struct WarmStart {
     /// Expressions the regression samples per restart, a multiple of the batch size (rounded
     /// down, as the budget is).
     pub budget: usize,
-    /// The regression's best fits (its hall of fame's first) scored in closed loop.
+    /// The regression's best fits (its hall of fame's first) scored in closed loop, at most
+    /// `hall_of_fame`.
     pub seeded: usize,
 }
 
@@ -106,15 +107,16 @@ impl Default for WarmStart {
 }
 
 /// Ending a training episode that has stopped making progress (docs/training.md, "Stalled
-/// episodes"), a departure from the reference: once the return over an episode's last `window`
-/// steps is at most `min_return`, the episode ends there and its return so far counts. A walker
+/// episodes"), a departure from the reference: from its `window + 1`-th step on, once the
+/// return of an episode's last `window` steps is at most `min_return`, the episode ends there
+/// and its return so far counts. A walker
 /// that stands still would otherwise run its full 1600 steps for a reward near zero. Only the
 /// search's training episodes end early: validation, constant optimization and the held-out
 /// evaluation run every episode to its end, so the finalists are compared on whole episodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Stall {
-    /// Steps the return is summed over, at least 1.
+    /// Steps the return is summed over, at least 1 and less than the environment's episode length.
     pub window: usize,
     /// The most that return may be for the episode to end; finite.
     pub min_return: f64,
@@ -498,9 +500,10 @@ impl SearchConfig {
             ("early_stop.patience", self.early_stop.patience, 0, LIMITS.budget),
             ("hall_of_fame", self.hall_of_fame, 1, LIMITS.hall_of_fame),
             ("checkpoint_every", self.checkpoint_every, 1, usize::MAX),
-            ("warm_start.episodes", self.warm_start.episodes, 1, LIMITS.episodes),
+            // Every step of every recorded episode is kept in memory.
+            ("warm_start.episodes", self.warm_start.episodes, 1, LIMITS.warm_start_episodes),
             ("warm_start.budget", self.warm_start.budget, 1, LIMITS.budget),
-            ("warm_start.seeded", self.warm_start.seeded, 0, LIMITS.hall_of_fame),
+            ("warm_start.seeded", self.warm_start.seeded, 0, self.hall_of_fame),
         ];
         for (path, value, min, max) in limits {
             if value < min || value > max {
@@ -615,6 +618,19 @@ impl SearchConfig {
         self.validate()?;
         check_library(&self.library.ops, &self.library.constants, spec.observation_size)
             .map_err(|e| bad("library", e.to_string()))?;
+        if let Some(stall) = &self.stall {
+            if stall.window >= spec.max_episode_steps {
+                return Err(bad(
+                    "stall.window",
+                    format!(
+                        "{}: an episode of {} runs at most {} steps, so a window this long never ends one",
+                        stall.window,
+                        spec.qualified_id(),
+                        spec.max_episode_steps
+                    ),
+                ));
+            }
+        }
         let order = self.anchoring.resolve(spec, has_anchor)?;
         // A warm start imitates the anchor in the searched dimension; without one (a
         // single-action environment, `anchor: none`) there is nothing to imitate.
@@ -905,6 +921,8 @@ pub struct Limits {
     pub constants: usize,
     /// The longest [`Stall::window`], in steps.
     pub episode_steps: usize,
+    /// The most [`WarmStart::episodes`].
+    pub warm_start_episodes: usize,
 }
 
 /// The limits [`SearchConfig::validate`] enforces.
@@ -917,6 +935,7 @@ pub const LIMITS: Limits = Limits {
     hall_of_fame: 100_000,
     constants: 64,
     episode_steps: 1_000_000,
+    warm_start_episodes: 10_000,
 };
 
 /// The seeds `first..first + count`, or an error at `path` if they pass 2^64 - 1.

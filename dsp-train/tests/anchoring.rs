@@ -269,18 +269,20 @@ fn a_warm_start_imitates_the_anchor_and_seeds_the_closed_loop_search() {
         }
     }
 
-    // The same again, and with one thread: the same generators, bit for bit.
-    let mut again = search.initial_states();
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    pool.install(|| search.warm_start(&mut again, &dsp_train::search::run::Silent)).unwrap();
-    for (a, b) in states.iter().zip(&again) {
-        assert_eq!(a.generator.params(), b.generator.params());
-        assert_eq!(a.hall, b.hall);
+    // The same again with one thread and with four: the same generators, bit for bit.
+    for threads in [1, 4] {
+        let mut again = search.initial_states();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| search.warm_start(&mut again, &dsp_train::search::run::Silent)).unwrap();
+        for (a, b) in states.iter().zip(&again) {
+            assert_eq!(a.generator.params(), b.generator.params(), "{threads} threads");
+            assert_eq!(a.hall, b.hall, "{threads} threads");
+        }
     }
     // Warmed states are not warmed twice.
-    let before = again.clone();
-    search.warm_start(&mut again, &dsp_train::search::run::Silent).unwrap();
-    assert!(again.iter().zip(&before).all(|(a, b)| a.generator.params() == b.generator.params()));
+    let mut twice = states.clone();
+    search.warm_start(&mut twice, &dsp_train::search::run::Silent).unwrap();
+    assert!(twice.iter().zip(&states).all(|(a, b)| a.generator.params() == b.generator.params() && a.hall == b.hall));
 
     // A stop during the warm start leaves the states as they were.
     let mut stopped = search.initial_states();
@@ -307,4 +309,22 @@ fn a_warm_start_needs_an_anchor() {
     config.warm_start.enabled = true;
     config.warm_start.first_seed = config.train_seed + 3;
     assert_eq!(config.validate().unwrap_err().path, "warm_start.first_seed");
+}
+
+#[test]
+fn warm_rounds_find_the_known_optimum_too() {
+    let mut config = config();
+    config.warm_start.enabled = true;
+    config.warm_start.episodes = 4;
+    config.warm_start.budget = 1000;
+    let spec = Toy::new().spec.clone();
+    let anchoring = AnchoringConfig { anchor: "file".into(), ..AnchoringConfig::default() };
+    let plan = Plan::new(&spec, &anchoring, Some(anchor())).unwrap();
+    let rounds = Rounds { registration: registration(), spec, config, plan, remote: None };
+    let mut host = Rounds2 { heldout: Vec::new() };
+    let Outcome::Finished(finished) = rounds.run(Vec::new(), &mut host).unwrap() else {
+        panic!("two symbolic rounds end in a finished policy");
+    };
+    assert_eq!(finished.heldout_after.mean, 0.0);
+    assert_eq!(host.heldout.len(), 2);
 }

@@ -116,6 +116,11 @@ impl Rounds {
                 }
                 None => search.initial_states(),
             };
+            // Other processes learn the round first: the warm start scores its best fits in
+            // closed loop with them.
+            if let Some(remote) = &self.remote {
+                remote.start_round(k, &records[..k.min(records.len())]).map_err(SearchError::Host)?;
+            }
             search.warm_start(&mut states, &*host)?;
             // A resumed round's wall time includes what it spent before the interruption:
             // restarts run in lockstep, so each one's logged time is the round's.
@@ -123,9 +128,6 @@ impl Rounds {
             let started = Instant::now();
             let iterations_before: usize = states.iter().map(|s| s.iteration).sum();
             host.round_started(k, n, &search, &states);
-            if let Some(remote) = &self.remote {
-                remote.start_round(k, &records[..k.min(records.len())]).map_err(SearchError::Host)?;
-            }
             search.run(&mut states, &*host);
             host.runs_ended(k, &search, &states)?;
             let best = search.best(&states).map(|(_, best)| best);

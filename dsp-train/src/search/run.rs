@@ -835,6 +835,30 @@ mod tests {
         assert_eq!((state.iteration, state.stopped_early), (200, false));
     }
 
+    /// Screens (a bound far below anything) whenever the threshold it is given is finite.
+    struct ScreensWhenItCan;
+    impl Scorer for ScreensWhenItCan {
+        type Worker = ();
+        fn worker(&self) {}
+        fn score(&self, _: &mut (), tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {
+            if threshold() > f64::NEG_INFINITY { Outcome::Below(-1e9) } else { Outcome::Exact(tokens.len() as f64) }
+        }
+    }
+
+    #[test]
+    fn offered_candidates_are_scored_exactly_and_enter_the_hall_and_the_front() {
+        let config = SearchConfig::default();
+        let (library, s2) = leaf_library();
+        let mut state = RunState::new(&config, &library, 0);
+        let sin = library.index_of(super::super::library::LibraryToken::Op(dsp_runtime::Op::Sin)).unwrap();
+        let candidates = vec![vec![s2], vec![sin, s2], vec![sin, sin, s2], vec![s2]];
+        let rewards = offer_scored(&config, &library, &ScreensWhenItCan, &mut state, &candidates, None);
+        assert_eq!(rewards, [1.0, 2.0, 3.0, 1.0]);
+        assert_eq!(state.hall.entries.iter().map(|e| e.reward).collect::<Vec<_>>(), [3.0, 2.0, 1.0]);
+        assert_eq!(state.front.members.len(), 3);
+        assert_eq!((state.iteration, state.log.len()), (0, 0));
+    }
+
     #[test]
     fn the_queue_keeps_the_k_best_distinct_samples() {
         let mut q = Vec::new();
