@@ -383,6 +383,12 @@ impl SearchConfig {
         if env_id.contains("LunarLander") {
             c.entropy_weight = 0.02;
         }
+        // Constants fitted on 50 episodes overfit them on Pendulum; 200 did better on every seed
+        // at the same wall time as 50 episodes with four times the evaluations
+        // (docs/training.md, "Constant optimization").
+        if env_id.starts_with("Pendulum-") {
+            c.constant_optimization.episodes = 200;
+        }
         // Box2D steps cost 100-1000 times a classic-control step, and a multi-action policy
         // takes a round per dimension: budgets measured to fit this 2-core machine in the
         // wall time docs/anchoring.md records (LunarLander 2 hours, BipedalWalker 4).
