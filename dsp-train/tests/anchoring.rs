@@ -222,6 +222,15 @@ fn an_anchor_that_does_not_fit_is_refused() {
     assert!(err.message.contains("reads 2 observations"), "{err}");
 }
 
+/// [`config`] with a warm start of `episodes` anchor episodes and `budget` expressions.
+fn warm_config(episodes: usize, budget: usize) -> SearchConfig {
+    let mut c = config();
+    c.warm_start.enabled = true;
+    c.warm_start.episodes = episodes;
+    c.warm_start.budget = budget;
+    c
+}
+
 /// A stop request from the start: what a signal during the warm start looks like.
 struct StopAtOnce;
 
@@ -235,10 +244,7 @@ impl Observer for StopAtOnce {
 
 #[test]
 fn a_warm_start_imitates_the_anchor_and_seeds_the_closed_loop_search() {
-    let mut config = config();
-    config.warm_start.enabled = true;
-    config.warm_start.episodes = 6;
-    config.warm_start.budget = 2000;
+    let mut config = warm_config(6, 2000);
     config.warm_start.seeded = 5;
     let spec = Toy::new().spec.clone();
     let anchoring = AnchoringConfig { anchor: "file".into(), ..AnchoringConfig::default() };
@@ -313,10 +319,7 @@ fn a_warm_start_needs_an_anchor() {
 
 #[test]
 fn warm_rounds_find_the_known_optimum_too() {
-    let mut config = config();
-    config.warm_start.enabled = true;
-    config.warm_start.episodes = 4;
-    config.warm_start.budget = 1000;
+    let config = warm_config(4, 1000);
     let spec = Toy::new().spec.clone();
     let anchoring = AnchoringConfig { anchor: "file".into(), ..AnchoringConfig::default() };
     let plan = Plan::new(&spec, &anchoring, Some(anchor())).unwrap();
