@@ -638,9 +638,9 @@ fn without_times(mut value: serde_json::Value) -> serde_json::Value {
 
 /// The refactorings keep what a search finds: this seeded search gives, field for field and bit
 /// for bit, the policy.json the code before them wrote (dsp-train/tests/golden, written by
-/// commit d51f0bd's binary with these arguments). One line was added to the file since: the
-/// configuration's `prior.soft_length.form`, which that code did not have and which names the
-/// form it used.
+/// commit d51f0bd's binary with these arguments). Configuration fields that code did not have
+/// were added to the file since, each with the value that names what it did: `prior.soft_length.form`,
+/// `stall` (none) and `warm_start` (off).
 #[test]
 fn a_seeded_search_writes_the_same_policy_as_before() {
     let dir = tempfile::tempdir().unwrap();
