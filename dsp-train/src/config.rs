@@ -109,8 +109,8 @@ impl Default for WarmStart {
 /// Ending a training episode that has stopped making progress (docs/training.md, "Stalled
 /// episodes"), a departure from the reference: from its `window + 1`-th step on, once the
 /// return of an episode's last `window` steps is at most `min_return`, the episode ends there
-/// and its return so far counts. A walker
-/// that stands still would otherwise run its full 1600 steps for a reward near zero. Only the
+/// and its return so far counts. A walker that stands still would otherwise run its full 1600
+/// steps for a reward near zero. Only the
 /// search's training episodes end early: validation, constant optimization and the held-out
 /// evaluation run every episode to its end, so the finalists are compared on whole episodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

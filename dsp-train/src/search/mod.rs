@@ -239,7 +239,7 @@ impl Search {
             let Some(best) = state.best().cloned() else { return Err(SearchError::NothingEvaluated) };
             let fits: Vec<Vec<u8>> = state.hall.entries.iter().take(w.seeded).map(|e| e.tokens.clone()).collect();
             let expressions = state.iteration * fit_config.batch_size;
-            state.keep_only_generator(&self.config);
+            state.keep_only_generator(&self.config, &self.library);
             let rewards =
                 run::offer_scored(&self.config, &self.library, &self.reward, &mut state, &fits, self.remote());
             state.warm_start = Some(warm_start::WarmStartRecord {

@@ -147,15 +147,10 @@ impl RunState {
     /// Forgets everything the run learned but its generator's parameters and where its random
     /// stream stands: a fresh optimizer, nothing scored, no iteration done. What a warm start
     /// leaves for the closed-loop search, whose rewards are on another scale.
-    pub fn keep_only_generator(&mut self, config: &SearchConfig) {
-        self.iteration = 0;
-        self.adam = Adam::new(self.generator.params().len(), config.learning_rate);
-        self.hall = HallOfFame::default();
-        self.front = Front::default();
-        self.queue.clear();
-        self.front_changed = 0;
-        self.stopped_early = false;
-        self.log.clear();
+    pub fn keep_only_generator(&mut self, config: &SearchConfig, library: &Library) {
+        let trained = std::mem::replace(self, RunState::new(config, library, self.restart));
+        self.generator = trained.generator;
+        self.rng = trained.rng;
     }
 
     /// Whether the run has nothing left to do: its budget spent, or stopped early.

@@ -13,7 +13,7 @@ use super::library::Library;
 use super::run::{Outcome, Scorer};
 use crate::env::Registration;
 use crate::hybrid::{Assembly, Hybrid, Source};
-use crate::rollout::run_episode;
+use crate::rollout::{ReturnStats, run_episode};
 
 /// Samples scored per batched runtime call: the scratch of a long expression stays in cache.
 const LANES: usize = 512;
@@ -95,10 +95,8 @@ impl Imitation {
             anchor: None,
         };
         let assembly = Assembly::new(&single, library.const_pool(), Some(0));
-        let y = &demonstrations.targets;
-        let n = y.len().max(1) as f64;
-        let mean = y.iter().sum::<f64>() / n;
-        let std = (y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n).sqrt();
+        // Of no samples the std is NaN, and the scale 1 too.
+        let std = ReturnStats::of(&demonstrations.targets).std;
         let scale = if std > 0.0 { std } else { 1.0 };
         Imitation { library, assembly, demonstrations, scale }
     }
