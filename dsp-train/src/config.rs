@@ -964,6 +964,10 @@ fn json_kind(value: &serde_json::Value) -> &'static str {
 }
 
 /// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks.
+/// Objects of the config whose keys are data (dimension numbers), not field names: a file's
+/// object replaces the current one whole, and serde then checks its keys and values.
+const KEYED_BY_DATA: &[&str] = &["anchoring.fixed"];
+
 fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> Result<(), ConfigError> {
     use serde_json::Value;
     match (base, patch) {
@@ -971,7 +975,9 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
             for (key, value) in p {
                 let here = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
                 match b.get_mut(&key) {
-                    Some(slot) if slot.is_object() && value.is_object() => merge(slot, value, &here)?,
+                    Some(slot) if slot.is_object() && value.is_object() && !KEYED_BY_DATA.contains(&here.as_str()) => {
+                        merge(slot, value, &here)?
+                    }
                     Some(slot) => *slot = value,
                     // An optional block that is off by default (null) accepts a whole object.
                     None => {
@@ -992,5 +998,42 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
             *slot = value;
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_file_fixes_dimensions_by_number() {
+        // The form docs/anchoring.md gives.
+        let text = r#"{"anchoring": {"anchor": "none", "order": [2, 1], "fixed": {"3": "s1"}}}"#;
+        let config = SearchConfig::default().merge_json(text).unwrap();
+        assert_eq!(config.anchoring.anchor, "none");
+        assert_eq!(config.anchoring.order, vec![2, 1]);
+        assert_eq!(config.anchoring.fixed, BTreeMap::from([(3, "s1".to_string())]));
+    }
+
+    #[test]
+    fn a_files_fixed_dimensions_replace_the_current_ones() {
+        let mut base = SearchConfig::default();
+        base.anchoring.fixed.insert(2, "zero".into());
+        let config = base.merge_json(r#"{"anchoring": {"fixed": {"1": "anchor"}}}"#).unwrap();
+        assert_eq!(config.anchoring.fixed, BTreeMap::from([(1, "anchor".to_string())]));
+    }
+
+    #[test]
+    fn a_fixed_dimension_that_is_not_a_number_is_named() {
+        let e = SearchConfig::default().merge_json(r#"{"anchoring": {"fixed": {"first": "s1"}}}"#).unwrap_err();
+        assert_eq!(e.path, "anchoring.fixed");
+        assert!(e.message.contains("first"), "{}", e.message);
+    }
+
+    #[test]
+    fn a_misspelt_field_is_still_refused() {
+        let e = SearchConfig::default().merge_json(r#"{"anchoring": {"fixd": {"1": "s1"}}}"#).unwrap_err();
+        assert_eq!(e.path, "anchoring.fixd");
+        assert!(e.message.starts_with("unknown key"), "{}", e.message);
     }
 }
