@@ -963,11 +963,12 @@ fn json_kind(value: &serde_json::Value) -> &'static str {
     }
 }
 
-/// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks.
-/// Objects of the config whose keys are data (dimension numbers), not field names: a file's
-/// object replaces the current one whole, and serde then checks its keys and values.
-const KEYED_BY_DATA: &[&str] = &["anchoring.fixed"];
+/// Objects of the config keyed by dimension number, not by field name: a file's object
+/// replaces the current one whole (serde then checks its values), its keys checked here so that
+/// a bad one is named.
+const KEYED_BY_DIMENSION: &[&str] = &["anchoring.fixed"];
 
+/// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks.
 fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> Result<(), ConfigError> {
     use serde_json::Value;
     match (base, patch) {
@@ -975,9 +976,14 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
             for (key, value) in p {
                 let here = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
                 match b.get_mut(&key) {
-                    Some(slot) if slot.is_object() && value.is_object() && !KEYED_BY_DATA.contains(&here.as_str()) => {
-                        merge(slot, value, &here)?
+                    Some(slot) if KEYED_BY_DIMENSION.contains(&here.as_str()) => {
+                        if let Some(k) = value.as_object().and_then(|m| m.keys().find(|k| k.parse::<usize>().is_err()))
+                        {
+                            return Err(bad(&here, format!("{} is not a dimension number", excerpt(k, EXCERPT_CHARS))));
+                        }
+                        *slot = value
                     }
+                    Some(slot) if slot.is_object() && value.is_object() => merge(slot, value, &here)?,
                     Some(slot) => *slot = value,
                     // An optional block that is off by default (null) accepts a whole object.
                     None => {
@@ -1027,7 +1033,7 @@ mod tests {
     fn a_fixed_dimension_that_is_not_a_number_is_named() {
         let e = SearchConfig::default().merge_json(r#"{"anchoring": {"fixed": {"first": "s1"}}}"#).unwrap_err();
         assert_eq!(e.path, "anchoring.fixed");
-        assert!(e.message.contains("first"), "{}", e.message);
+        assert_eq!(e.message, "\"first\" is not a dimension number");
     }
 
     #[test]
