@@ -225,17 +225,17 @@ impl Search {
         let samples = demonstrations.len();
         let imitation = warm_start::Imitation::new(self.library.clone(), self.frame.bounds[self.dim], demonstrations);
         // The regression of each restart, in lockstep as the closed-loop runs go.
-        let mut warmed: Vec<(RunState, RewardCache)> =
-            cold.iter().map(|&i| (states[i].clone(), RewardCache::new())).collect();
-        while warmed.iter().any(|(s, _)| !s.is_done(&fit_config)) {
+        let mut warmed: Vec<RunState> = cold.iter().map(|&i| states[i].clone()).collect();
+        let cache = RewardCache::new();
+        while warmed.iter().any(|s| !s.is_done(&fit_config)) {
             if observer.should_stop() {
                 return Ok(());
             }
-            warmed.par_iter_mut().filter(|(s, _)| !s.is_done(&fit_config)).for_each(|(state, cache)| {
-                run::iterate(&fit_config, &self.library, &self.prior, &imitation, None, state, cache, None);
+            warmed.par_iter_mut().filter(|s| !s.is_done(&fit_config)).for_each(|state| {
+                run::iterate(&fit_config, &self.library, &self.prior, &imitation, None, state, &cache, None);
             });
         }
-        for ((mut state, _), &i) in warmed.into_iter().zip(&cold) {
+        for (mut state, &i) in warmed.into_iter().zip(&cold) {
             let Some(best) = state.best().cloned() else { return Err(SearchError::NothingEvaluated) };
             let fits: Vec<Vec<u8>> = state.hall.entries.iter().take(w.seeded).map(|e| e.tokens.clone()).collect();
             let expressions = state.iteration * fit_config.batch_size;
@@ -268,15 +268,15 @@ impl Search {
     pub fn run(&self, states: &mut [RunState], observer: &dyn Observer) {
         let scale = self.config.scale_rewards.then_some(self.spec.reward_scale);
         let c = &self.config;
-        let mut caches: Vec<RewardCache> = states.iter().map(|_| RewardCache::new()).collect();
+        // One cache for the round's restarts: an expression two of them sample is scored once.
+        let cache = RewardCache::new();
         while !observer.should_stop() {
-            let active: Vec<(&mut RunState, &mut RewardCache)> =
-                states.iter_mut().zip(caches.iter_mut()).filter(|(s, _)| !s.is_done(c)).collect();
+            let active: Vec<&mut RunState> = states.iter_mut().filter(|s| !s.is_done(c)).collect();
             if active.is_empty() {
                 break;
             }
-            active.into_par_iter().for_each(|(state, cache)| {
-                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, cache, self.remote.as_deref());
+            active.into_par_iter().for_each(|state| {
+                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, &cache, self.remote.as_deref());
                 observer.iteration(state, &self.library);
                 if state.iteration % c.checkpoint_every == 0 {
                     observer.checkpoint(state);

@@ -301,15 +301,51 @@ pub fn risk_seeking_loss(kept: &[(f64, f64, f64)], eta: f64) -> f64 {
     pg - eta * entropy
 }
 
-/// The scorer's memory: identical expressions are evaluated once per run.
+/// The scorer's memory: an expression is evaluated once per cache. A round's restarts share
+/// one (they score with the same scorer), so an expression two restarts sample is scored by
+/// whichever gets to it first.
+///
+/// Sharing changes what is computed, never a result: a reward is a pure function of the
+/// expression, and a bound is reused only where it proves what the reader needs (below its
+/// own threshold). What a restart finds in the cache depends on how the restarts' iterations
+/// interleave, so, as with threads, the log's `mean`, `screened` and `evaluated` columns may
+/// differ from run to run; the rewards, the hall of fame and the front do not.
 pub struct RewardCache {
-    scores: HashMap<Vec<u8>, Outcome>,
+    scores: Mutex<HashMap<Vec<u8>, Outcome>>,
 }
 
 impl RewardCache {
-    /// An empty cache, as a run starts (or resumes) with.
+    /// An empty cache, as a round starts (or resumes) with.
     pub fn new() -> RewardCache {
-        RewardCache { scores: HashMap::new() }
+        RewardCache { scores: Mutex::new(HashMap::new()) }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<Vec<u8>, Outcome>> {
+        self.scores.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// What is known of each of `expressions`.
+    fn get_all(&self, expressions: impl Iterator<Item = impl AsRef<[u8]>>) -> Vec<Option<Outcome>> {
+        let scores = self.lock();
+        expressions.map(|t| scores.get(t.as_ref()).copied()).collect()
+    }
+
+    /// Records outcomes. An exact reward is never replaced; of two bounds the lower is kept,
+    /// since it proves more.
+    fn record(&self, outcomes: impl Iterator<Item = (Vec<u8>, Outcome)>) {
+        let mut scores = self.lock();
+        for (tokens, outcome) in outcomes {
+            let slot = scores.entry(tokens).or_insert(outcome);
+            match (*slot, outcome) {
+                (Outcome::Exact(_), _) => {}
+                (Outcome::Below(_), Outcome::Exact(_)) => *slot = outcome,
+                (Outcome::Below(known), Outcome::Below(b)) => {
+                    if b < known {
+                        *slot = outcome;
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -406,7 +442,7 @@ fn score_batch<S: Scorer>(
     k: usize,
     hall_bar: f64,
     cap: &(dyn Fn(&[u8]) -> f64 + Sync),
-    cache: &mut RewardCache,
+    cache: &RewardCache,
     remote: Option<&dyn Remote>,
 ) -> (Vec<Outcome>, usize) {
     // Distinct expressions with their multiplicities, most frequent first: frequent samples
@@ -423,23 +459,29 @@ fn score_batch<S: Scorer>(
         }
     }
     distinct.sort_by_key(|d| std::cmp::Reverse(d.1));
+    let position: HashMap<&[u8], usize> = distinct.iter().enumerate().map(|(i, d)| (d.0, i)).collect();
+    // Read once: another restart may record into the cache while this batch is scored.
+    let known = cache.get_all(distinct.iter().map(|d| d.0));
     let mut threshold = Threshold { k, known: Vec::new(), hall_bar };
     let mut start = f64::NEG_INFINITY;
-    for &(t, c) in &distinct {
-        if let Some(Outcome::Exact(r)) = cache.scores.get(t) {
+    for (&(_, c), outcome) in distinct.iter().zip(&known) {
+        if let Some(Outcome::Exact(r)) = outcome {
             start = threshold.add(*r, c);
         }
     }
-    // A cached bound under the starting threshold stays under it: the threshold only rises.
-    let todo: Vec<(&[u8], usize, f64)> = distinct
+    // A known bound under the starting threshold stays under it: the threshold only rises.
+    let (todo, todo_at): (Vec<(&[u8], usize, f64)>, Vec<usize>) = distinct
         .iter()
-        .map(|&(t, c)| (t, c, cap(t)))
-        .filter(|(t, _, cap)| match cache.scores.get(*t) {
+        .zip(&known)
+        .enumerate()
+        .map(|(i, (&(t, c), outcome))| ((t, c, cap(t)), i, outcome))
+        .filter(|((_, _, cap), _, outcome)| match outcome {
             None => true,
             Some(Outcome::Exact(_)) => false,
             Some(Outcome::Below(b)) => *b >= start.min(*cap),
         })
-        .collect();
+        .map(|(item, i, _)| (item, i))
+        .unzip();
     let job = Job {
         todo: &todo,
         threshold: Mutex::new(threshold),
@@ -468,13 +510,15 @@ fn score_batch<S: Scorer>(
             }
         });
     });
-    let results = job.results;
-    for ((tokens, _, _), result) in todo.iter().zip(results) {
-        if let Some(outcome) = result.into_inner().unwrap_or_else(|e| e.into_inner()) {
-            cache.scores.insert(tokens.to_vec(), outcome);
-        }
+    let mut outcomes_by_distinct = known;
+    for (&i, result) in todo_at.iter().zip(job.results) {
+        outcomes_by_distinct[i] = result.into_inner().unwrap_or_else(|e| e.into_inner());
     }
-    let outcomes = batch.iter().map(|t| cache.scores[*t]).collect();
+    cache.record(todo_at.iter().filter_map(|&i| Some((distinct[i].0.to_vec(), outcomes_by_distinct[i]?))));
+    let outcomes = batch
+        .iter()
+        .map(|t| outcomes_by_distinct[position[t]].expect("every distinct expression is known or scored"))
+        .collect();
     (outcomes, todo.len())
 }
 
@@ -508,7 +552,7 @@ pub fn offer_scored<S: Scorer>(
     // A threshold no reward reaches before all are known: every candidate is scored exactly.
     let k = batch.len() + 1;
     let (outcomes, _) =
-        score_batch(scorer, &batch, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, &mut RewardCache::new(), remote);
+        score_batch(scorer, &batch, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, &RewardCache::new(), remote);
     let rewards: Vec<f64> = outcomes
         .iter()
         .map(|o| match o {
@@ -536,7 +580,7 @@ pub fn run<S: Scorer>(
     reward: &S,
     reward_scale: Option<(f64, f64)>,
     state: &mut RunState,
-    cache: &mut RewardCache,
+    cache: &RewardCache,
     observer: &dyn Observer,
 ) {
     while !state.is_done(config) && !observer.should_stop() {
@@ -559,7 +603,7 @@ pub fn iterate<S: Scorer>(
     reward: &S,
     reward_scale: Option<(f64, f64)>,
     state: &mut RunState,
-    cache: &mut RewardCache,
+    cache: &RewardCache,
     remote: Option<&dyn Remote>,
 ) {
     let start = Instant::now();
@@ -737,7 +781,7 @@ mod tests {
         assert_eq!(library.token(5), super::super::library::LibraryToken::Input(1));
         let prior = Prior::new(&library, config.prior.clone());
         let mut state = RunState::new(&config, &library, 0);
-        run(&config, &library, &prior, &CountS2, None, &mut state, &mut RewardCache::new(), &Quiet);
+        run(&config, &library, &prior, &CountS2, None, &mut state, &RewardCache::new(), &Quiet);
         let first = &state.log[0];
         let last = state.log.last().unwrap();
         eprintln!(
@@ -785,7 +829,7 @@ mod tests {
         let prior = Prior::new(&library, config.prior.clone());
         let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: f64::INFINITY };
         let mut state = RunState::new(&config, &library, 0);
-        run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
+        run(&config, &library, &prior, &scorer, None, &mut state, &RewardCache::new(), &Quiet);
         let scored = scorer.scored.into_inner().unwrap();
         let mut best: HashMap<usize, f64> = HashMap::new();
         for (tokens, r) in &scored {
@@ -817,7 +861,7 @@ mod tests {
         // fills up at once and then cannot change.
         let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 2.0 };
         let mut state = RunState::new(&config, &library, 0);
-        run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
+        run(&config, &library, &prior, &scorer, None, &mut state, &RewardCache::new(), &Quiet);
         assert!(state.stopped_early);
         assert!(state.is_done(&config));
         assert_eq!(state.iteration, state.front_changed + 3);
@@ -826,7 +870,7 @@ mod tests {
         config.early_stop.enabled = false;
         let mut state = RunState::new(&config, &library, 0);
         let scorer = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 2.0 };
-        run(&config, &library, &prior, &scorer, None, &mut state, &mut RewardCache::new(), &Quiet);
+        run(&config, &library, &prior, &scorer, None, &mut state, &RewardCache::new(), &Quiet);
         assert_eq!((state.iteration, state.stopped_early), (200, false));
     }
 
@@ -877,10 +921,61 @@ mod tests {
         let library = Library::new(&["add".into(), "mul".into(), "sin".into()], &[1.0], 3).unwrap();
         let prior = Prior::new(&library, config.prior.clone());
         let mut state = RunState::new(&config, &library, 0);
-        run(&config, &library, &prior, &CountS2, None, &mut state, &mut RewardCache::new(), &Quiet);
+        run(&config, &library, &prior, &CountS2, None, &mut state, &RewardCache::new(), &Quiet);
         let (first, last) = (&state.log[0], state.log.last().unwrap());
         assert_eq!(state.queue.len(), 10);
         assert!(state.queue.windows(2).all(|w| w[0].reward >= w[1].reward));
         assert!(last.mean > first.mean + 1.0, "mean reward {} -> {}", first.mean, last.mean);
+    }
+
+    /// Counts `s2` leaves less a tenth of the length, and screens honestly: the leaf count
+    /// bounds the reward, and a count under the threshold ends the scoring there.
+    struct ScreensOnLeaves {
+        s2: u8,
+        scored: std::sync::atomic::AtomicUsize,
+    }
+    impl Scorer for ScreensOnLeaves {
+        type Worker = ();
+        fn worker(&self) {}
+        fn score(&self, _: &mut (), tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {
+            self.scored.fetch_add(1, Ordering::Relaxed);
+            let leaves = tokens.iter().filter(|&&t| t == self.s2).count() as f64;
+            if leaves < threshold() { Outcome::Below(leaves) } else { Outcome::Exact(leaves - 0.1 * tokens.len() as f64) }
+        }
+    }
+
+    #[test]
+    fn restarts_sharing_a_cache_end_as_they_do_alone_with_fewer_evaluations() {
+        let mut config = SearchConfig::default();
+        config.budget = 40 * config.batch_size;
+        config.early_stop.enabled = false;
+        let (library, s2) = leaf_library();
+        let prior = Prior::new(&library, config.prior.clone());
+        let alone = ScreensOnLeaves { s2, scored: Default::default() };
+        let ends_alone: Vec<RunState> = (0..2)
+            .map(|restart| {
+                let mut state = RunState::new(&config, &library, restart);
+                run(&config, &library, &prior, &alone, None, &mut state, &RewardCache::new(), &Quiet);
+                state
+            })
+            .collect();
+        // The same two restarts in lockstep on one cache, each reading what the other recorded.
+        let shared = ScreensOnLeaves { s2, scored: Default::default() };
+        let cache = RewardCache::new();
+        let mut ends_shared: Vec<RunState> = (0..2).map(|r| RunState::new(&config, &library, r)).collect();
+        while ends_shared.iter().any(|s| !s.is_done(&config)) {
+            for state in &mut ends_shared {
+                iterate(&config, &library, &prior, &shared, None, state, &cache, None);
+            }
+        }
+        for (a, b) in ends_alone.iter().zip(&ends_shared) {
+            assert_eq!(a.hall, b.hall, "restart {}", a.restart);
+            assert_eq!(a.front, b.front, "restart {}", a.restart);
+            assert_eq!(a.generator.params(), b.generator.params(), "restart {}", a.restart);
+            let quantiles = |s: &RunState| s.log.iter().map(|l| l.quantile).collect::<Vec<_>>();
+            assert_eq!(quantiles(a), quantiles(b), "restart {}", a.restart);
+        }
+        let (alone, shared) = (alone.scored.into_inner(), shared.scored.into_inner());
+        assert!(shared < alone, "{shared} evaluations shared against {alone} alone");
     }
 }
