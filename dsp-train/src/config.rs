@@ -526,6 +526,17 @@ impl SearchConfig {
         if self.budget < self.batch_size {
             return Err(bad("budget", format!("{} is less than one batch ({})", self.budget, self.batch_size)));
         }
+        for (dim, &budget) in &self.anchoring.budgets {
+            if budget == 0 || budget > LIMITS.budget || budget % self.batch_size != 0 {
+                return Err(bad(
+                    &format!("anchoring.budgets.{dim}"),
+                    format!(
+                        "{budget}: must be a multiple of the batch size ({}) up to {}",
+                        self.batch_size, LIMITS.budget
+                    ),
+                ));
+            }
+        }
         if !(self.epsilon > 0.0 && self.epsilon <= 1.0) {
             return Err(bad("epsilon", format!("{}: must be in (0, 1]", self.epsilon)));
         }
@@ -670,11 +681,24 @@ pub struct AnchoringConfig {
     pub order: Vec<usize>,
     /// Dimensions (from 1) fixed beforehand: `anchor`, `zero`, or an infix expression.
     pub fixed: BTreeMap<usize, String>,
+    /// Expressions per restart in the round that searches a dimension (from 1), instead of
+    /// `budget`; a multiple of the batch size. Rounds differ in cost and difficulty by orders
+    /// of magnitude: a dimension whose candidates topple the agent at once scores hundreds of
+    /// them a second and may need many more gradient steps than one scored at a few a second.
+    /// A resume cannot change these (a raised `--budget` applies to the other rounds). Not
+    /// written when empty, so that configurations without it keep their fingerprints.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub budgets: BTreeMap<usize, usize>,
 }
 
 impl Default for AnchoringConfig {
     fn default() -> Self {
-        AnchoringConfig { anchor: "builtin".into(), order: Vec::new(), fixed: BTreeMap::new() }
+        AnchoringConfig {
+            anchor: "builtin".into(),
+            order: Vec::new(),
+            fixed: BTreeMap::new(),
+            budgets: BTreeMap::new(),
+        }
     }
 }
 
@@ -816,6 +840,14 @@ impl AnchoringConfig {
         };
         if rounds.is_empty() {
             return Err(bad_anchoring("fixed", "every dimension is fixed: there is nothing to search"));
+        }
+        if let Some(&dim) = config.budgets.keys().find(|&&d| d == 0 || d > n || !rounds.contains(&(d - 1))) {
+            let why = if dim == 0 || dim > n {
+                format!("{} has dimensions 1 to {n}", spec.qualified_id())
+            } else {
+                "it is fixed, so it is not searched".to_string()
+            };
+            return Err(bad_anchoring("budgets", format!("dimension {dim}: {why}")));
         }
         Ok(RoundOrder { rounds, fixed: sources })
     }
@@ -966,7 +998,7 @@ fn json_kind(value: &serde_json::Value) -> &'static str {
 /// Objects of the config keyed by dimension number, not by field name: a file's object
 /// replaces the current one whole (serde then checks its values), its keys checked here so that
 /// a bad one is named.
-const KEYED_BY_DIMENSION: &[&str] = &["anchoring.fixed"];
+const KEYED_BY_DIMENSION: &[&str] = &["anchoring.fixed", "anchoring.budgets"];
 
 /// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks.
 fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> Result<(), ConfigError> {
@@ -975,14 +1007,15 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
         (Value::Object(b), Value::Object(p)) => {
             for (key, value) in p {
                 let here = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
-                match b.get_mut(&key) {
-                    Some(slot) if KEYED_BY_DIMENSION.contains(&here.as_str()) => {
-                        if let Some(k) = value.as_object().and_then(|m| m.keys().find(|k| k.parse::<usize>().is_err()))
-                        {
-                            return Err(bad(&here, format!("{} is not a dimension number", excerpt(k, EXCERPT_CHARS))));
-                        }
-                        *slot = value
+                // Inserted even where `base` lacks it: an empty map may be left unserialized.
+                if KEYED_BY_DIMENSION.contains(&here.as_str()) {
+                    if let Some(k) = value.as_object().and_then(|m| m.keys().find(|k| k.parse::<usize>().is_err())) {
+                        return Err(bad(&here, format!("{} is not a dimension number", excerpt(k, EXCERPT_CHARS))));
                     }
+                    b.insert(key, value);
+                    continue;
+                }
+                match b.get_mut(&key) {
                     Some(slot) if slot.is_object() && value.is_object() => merge(slot, value, &here)?,
                     Some(slot) => *slot = value,
                     // An optional block that is off by default (null) accepts a whole object.
@@ -1041,5 +1074,20 @@ mod tests {
         let e = SearchConfig::default().merge_json(r#"{"anchoring": {"fixd": {"1": "s1"}}}"#).unwrap_err();
         assert_eq!(e.path, "anchoring.fixd");
         assert!(e.message.starts_with("unknown key"), "{}", e.message);
+    }
+
+    #[test]
+    fn a_config_file_gives_dimensions_budgets_of_their_own() {
+        let config = SearchConfig::default().merge_json(r#"{"anchoring": {"budgets": {"2": 40000}}}"#).unwrap();
+        assert_eq!(config.anchoring.budgets, BTreeMap::from([(2, 40_000)]));
+        config.validate().unwrap();
+        let e = SearchConfig::default().merge_json(r#"{"anchoring": {"budgets": {"two": 400}}}"#).unwrap_err();
+        assert_eq!((e.path.as_str(), e.message.as_str()), ("anchoring.budgets", "\"two\" is not a dimension number"));
+        // Without per-dimension budgets the serialized configuration is what it was before they
+        // existed, so the fingerprints of earlier searches still match.
+        let text = serde_json::to_string(&SearchConfig::default()).unwrap();
+        assert!(!text.contains("budgets"), "{text}");
+        let back: SearchConfig = serde_json::from_str(&serde_json::to_string(&config).unwrap()).unwrap();
+        assert_eq!(back, config);
     }
 }

@@ -331,3 +331,68 @@ fn warm_rounds_find_the_known_optimum_too() {
     assert_eq!(finished.heldout_after.mean, 0.0);
     assert_eq!(host.heldout.len(), 2);
 }
+
+/// Records, per round, the dimension searched and how many iterations each restart ran.
+#[derive(Default)]
+struct Iterations {
+    rounds: Vec<(usize, Vec<usize>)>,
+}
+
+impl Observer for Iterations {
+    fn iteration(&self, _: &RunState, _: &Library) {}
+    fn checkpoint(&self, _: &RunState) {}
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
+impl Host for Iterations {
+    fn saved_states(&mut self, _: usize, _: &Search) -> Result<Option<Vec<RunState>>, SearchError> {
+        Ok(None)
+    }
+
+    fn runs_ended(&mut self, _: usize, search: &Search, states: &[RunState]) -> Result<(), SearchError> {
+        self.rounds.push((search.dim + 1, states.iter().map(|s| s.iteration).collect()));
+        Ok(())
+    }
+
+    fn round_recorded(&mut self, _: &[RoundRecord], _: &RoundResult) -> Result<(), SearchError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_dimension_with_a_budget_of_its_own_runs_that_many_iterations() {
+    let mut config = config();
+    config.early_stop.enabled = false;
+    config.constant_optimization.enabled = false;
+    config.anchoring.anchor = "file".into();
+    config.anchoring.order = vec![2, 1];
+    config.anchoring.budgets.insert(1, 700);
+    let spec = Toy::new().spec.clone();
+    config.validate_for(&spec, true).unwrap();
+    let plan = Plan::new(&spec, &config.anchoring, Some(anchor())).unwrap();
+    let rounds =
+        Rounds { registration: registration(), spec: spec.clone(), config: config.clone(), plan, remote: None };
+    let mut host = Iterations::default();
+    rounds.run(Vec::new(), &mut host).unwrap();
+    // Dimension 2 first, at the search's budget (3000 / 100); then dimension 1 at its own.
+    assert_eq!(host.rounds, [(2, vec![30, 30]), (1, vec![7, 7])]);
+
+    // A budget that is no multiple of the batch, or for a dimension that is not searched.
+    config.anchoring.budgets.insert(1, 750);
+    let e = config.validate_for(&spec, true).unwrap_err();
+    assert_eq!(e.path, "anchoring.budgets.1");
+    assert!(e.message.contains("multiple of the batch size (100)"), "{}", e.message);
+    config.anchoring.budgets = [(3, 700)].into();
+    let e = config.validate_for(&spec, true).unwrap_err();
+    assert_eq!(
+        (e.path.as_str(), e.message.as_str()),
+        ("anchoring.budgets", "dimension 3: Toy2-v0 has dimensions 1 to 2")
+    );
+    config.anchoring.budgets = [(1, 700)].into();
+    config.anchoring.order = vec![2];
+    config.anchoring.fixed.insert(1, "s1".into());
+    let e = config.validate_for(&spec, true).unwrap_err();
+    assert_eq!(e.message, "dimension 1: it is fixed, so it is not searched");
+}

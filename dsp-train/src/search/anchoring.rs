@@ -249,6 +249,7 @@ mod tests {
             anchor: "none".into(),
             order: order.to_vec(),
             fixed: fixed.iter().map(|(d, t)| (*d, t.to_string())).collect(),
+            budgets: Default::default(),
         }
     }
 

@@ -89,7 +89,11 @@ impl Rounds {
     pub fn round(&self, k: usize, done: &[RoundRecord]) -> Result<Search, SearchError> {
         let dim = *self.plan.rounds.get(k).ok_or(SearchError::NoSuchRound(k + 1))?;
         let frame = self.plan.after(&done[..k.min(done.len())])?;
-        Ok(Search::round(self.registration, self.config.clone(), frame, dim)?.with_remote(self.remote.clone()))
+        let mut config = self.config.clone();
+        if let Some(&budget) = config.anchoring.budgets.get(&(dim + 1)) {
+            config.budget = budget;
+        }
+        Ok(Search::round(self.registration, config, frame, dim)?.with_remote(self.remote.clone()))
     }
 
     /// Runs (or continues) the search whose finished rounds are `records`.

@@ -940,7 +940,11 @@ mod tests {
         fn score(&self, _: &mut (), tokens: &[u8], threshold: &dyn Fn() -> f64) -> Outcome {
             self.scored.fetch_add(1, Ordering::Relaxed);
             let leaves = tokens.iter().filter(|&&t| t == self.s2).count() as f64;
-            if leaves < threshold() { Outcome::Below(leaves) } else { Outcome::Exact(leaves - 0.1 * tokens.len() as f64) }
+            if leaves < threshold() {
+                Outcome::Below(leaves)
+            } else {
+                Outcome::Exact(leaves - 0.1 * tokens.len() as f64)
+            }
         }
     }
 
