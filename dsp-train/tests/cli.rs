@@ -306,6 +306,45 @@ fn errors_are_one_line_with_a_non_zero_exit() {
     assert!(!d.join("out").exists(), "a failed search left an output directory");
 }
 
+/// A round with a budget of its own (`anchoring.budgets`) runs to it; the policy's provenance
+/// holds the search's configuration; a raised `--budget` that could only reach such a round
+/// is refused.
+#[cfg(feature = "box2d")]
+#[test]
+fn a_round_with_its_own_budget_runs_to_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tiny.json");
+    std::fs::write(
+        &config,
+        r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 5}, "anchoring": {"budgets": {"2": 400}},
+            "validation": {"episodes": 2}, "constant_optimization": {"episodes": 2, "evaluations": 10}}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = dsp_train(&[
+        "search",
+        "--env",
+        "LunarLanderContinuous-v2",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows = |round: &str| std::fs::read_to_string(out.join(round).join("log.csv")).unwrap().lines().count() - 1;
+    assert_eq!((rows("round-1-a1"), rows("round-2-a2")), (1, 2));
+    let policy: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
+    assert_eq!(policy["provenance"]["config"]["budget"], 200);
+    assert_eq!(policy["provenance"]["config"]["anchoring"]["budgets"]["2"], 400);
+    let raised = dsp_train(&["search", "--resume", out.to_str().unwrap(), "--budget", "600"]);
+    assert_eq!(raised.status.code(), Some(1), "{}", stderr(&raised));
+    assert!(stderr(&raised).contains("has a budget of its own (400, anchoring.budgets)"), "{}", stderr(&raised));
+    let again = dsp_train(&["search", "--resume", out.to_str().unwrap()]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(stdout(&again).contains("is finished") && !stdout(&again).contains("raise --budget"), "{}", stdout(&again));
+}
+
 /// Multi-action: the anchoring rounds through the command line, on LunarLander. A search
 /// resumed after its first round (the second round's files removed) ends where the whole one
 /// did.

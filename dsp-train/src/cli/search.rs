@@ -271,8 +271,22 @@ pub fn run(args: SearchArgs) -> CommandResult {
             }
         }
     }
+    // A raised budget searches further only in the rounds it applies to: once every round is
+    // recorded, that is the last one, unless it has a budget of its own.
+    let last_dim = plan.rounds[n_rounds - 1] + 1;
+    let last_has_own_budget = config.anchoring.budgets.get(&last_dim);
+    if resuming && records.len() == n_rounds && write_config {
+        if let Some(own) = last_has_own_budget {
+            return Err(format!(
+                "--budget {}: every round is recorded, and the last one (dimension {last_dim}) has a budget of its own ({own}, anchoring.budgets), so a raised budget has nothing to search",
+                config.budget
+            )
+            .into());
+        }
+    }
     if resuming && records.len() == n_rounds && !write_config && files::has_finished_policy(&out) {
-        say!("the search in {} is finished (policy.json); raise --budget to search further", out.display());
+        let hint = if last_has_own_budget.is_some() { "" } else { "; raise --budget to search further" };
+        say!("the search in {} is finished (policy.json){hint}", out.display());
         return Ok(Outcome::Done);
     }
     // Everything is checked: now the directory.

@@ -141,14 +141,18 @@ impl Search {
     }
 
     /// A search for dimension `dim` of `frame`, whose other dimensions stay as they are: one
-    /// round of the anchoring algorithm ([`anchoring`]).
+    /// round of the anchoring algorithm ([`anchoring`]). Its `config.budget` is the dimension's
+    /// own where `anchoring.budgets` has one.
     pub fn round(
         registration: Registration,
-        config: SearchConfig,
+        mut config: SearchConfig,
         frame: Hybrid,
         dim: usize,
     ) -> Result<Search, SearchError> {
         config.validate()?;
+        if let Some(&budget) = config.anchoring.budgets.get(&(dim + 1)) {
+            config.budget = budget;
+        }
         let spec = make(&registration)?.spec().clone();
         if frame.sources.len() != spec.action_size() || dim >= spec.action_size() {
             return Err(SearchError::NoSuchDimension {
@@ -268,7 +272,7 @@ impl Search {
     pub fn run(&self, states: &mut [RunState], observer: &dyn Observer) {
         let scale = self.config.scale_rewards.then_some(self.spec.reward_scale);
         let c = &self.config;
-        // One cache for the round's restarts: an expression two of them sample is scored once.
+        // One cache for the round's restarts: what one has scored, the others read.
         let cache = RewardCache::new();
         while !observer.should_stop() {
             let active: Vec<&mut RunState> = states.iter_mut().filter(|s| !s.is_done(c)).collect();

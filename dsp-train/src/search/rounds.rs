@@ -89,11 +89,7 @@ impl Rounds {
     pub fn round(&self, k: usize, done: &[RoundRecord]) -> Result<Search, SearchError> {
         let dim = *self.plan.rounds.get(k).ok_or(SearchError::NoSuchRound(k + 1))?;
         let frame = self.plan.after(&done[..k.min(done.len())])?;
-        let mut config = self.config.clone();
-        if let Some(&budget) = config.anchoring.budgets.get(&(dim + 1)) {
-            config.budget = budget;
-        }
-        Ok(Search::round(self.registration, config, frame, dim)?.with_remote(self.remote.clone()))
+        Ok(Search::round(self.registration, self.config.clone(), frame, dim)?.with_remote(self.remote.clone()))
     }
 
     /// Runs (or continues) the search whose finished rounds are `records`.
@@ -179,6 +175,8 @@ impl Rounds {
                 // Every round's search and held-out evaluation, then these final steps.
                 let wall = records.iter().map(|r| r.wall_seconds).sum::<f64>() + started.elapsed().as_secs_f64();
                 p.extra.insert("wall_seconds".into(), serde_json::json!(tenths(wall)));
+                // The search's configuration, not the last round's (whose budget may be its own).
+                p.config = serde_json::to_value(&self.config).ok();
                 if self.spec.action_size() > 1 {
                     // Records are numbers and strings: they always serialize.
                     if let Ok(rounds) = serde_json::to_value(&records) {

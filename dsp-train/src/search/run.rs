@@ -39,7 +39,7 @@ pub struct IterationLog {
     pub mean_length: f64,
     /// Distinct expressions in the batch.
     pub unique: usize,
-    /// Expressions scored for the first time in this batch (the others were cached).
+    /// Expressions scored in this batch (the others' outcomes were read from the cache).
     pub evaluated: usize,
     /// Seconds since the run started (or resumed).
     pub seconds: f64,
@@ -301,9 +301,9 @@ pub fn risk_seeking_loss(kept: &[(f64, f64, f64)], eta: f64) -> f64 {
     pg - eta * entropy
 }
 
-/// The scorer's memory: an expression is evaluated once per cache. A round's restarts share
-/// one (they score with the same scorer), so an expression two restarts sample is scored by
-/// whichever gets to it first.
+/// The scorer's memory. A round's restarts share one (they score with the same scorer): an
+/// expression one restart has scored, the others read. Each batch reads the cache once before
+/// scoring, so two restarts sampling an expression in the same iteration may both score it.
 ///
 /// Sharing changes what is computed, never a result: a reward is a pure function of the
 /// expression, and a bound is reused only where it proves what the reader needs (below its
