@@ -385,11 +385,15 @@ fn load(bits: &AtomicU64) -> f64 {
     f64::from_bits(bits.load(Ordering::Relaxed))
 }
 
+/// A distinct expression of a batch still to score: its tokens, its multiplicity in the batch and
+/// the front's bar at its complexity.
+type Todo<'a> = (&'a [u8], usize, f64);
+
 /// A batch being scored: the distinct expressions still to score (tokens, multiplicity in the
 /// batch, the front's bar at their complexity), taken from a shared queue by this process's
 /// threads and by a [`Remote`]'s processes, with the screening threshold they share.
 pub struct Job<'a> {
-    todo: &'a [(&'a [u8], usize, f64)],
+    todo: &'a [Todo<'a>],
     threshold: Mutex<Threshold>,
     current: AtomicU64,
     claims: Claims,
@@ -470,7 +474,7 @@ fn score_batch<S: Scorer>(
         }
     }
     // A known bound under the starting threshold stays under it: the threshold only rises.
-    let (todo, todo_at): (Vec<(&[u8], usize, f64)>, Vec<usize>) = distinct
+    let (todo, todo_at): (Vec<Todo>, Vec<usize>) = distinct
         .iter()
         .zip(&known)
         .enumerate()
