@@ -685,8 +685,8 @@ pub struct AnchoringConfig {
     /// `budget`; a multiple of the batch size. Rounds differ in cost and difficulty by orders
     /// of magnitude: a dimension whose candidates topple the agent at once scores hundreds of
     /// them a second and may need many more gradient steps than one scored at a few a second.
-    /// A resume cannot change these (a raised `--budget` applies to the other rounds). Not
-    /// written when empty, so that configurations without it keep their fingerprints.
+    /// A resume cannot change these: a raised `--budget` reaches only the rounds without one.
+    /// Not written when empty, so that configurations without it keep their fingerprints.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub budgets: BTreeMap<usize, usize>,
 }
