@@ -104,6 +104,25 @@ struct CellTrace {
     entropy: f64,
 }
 
+/// One term of a loss: `nll_weight * (-log p(tokens)) - entropy_weight * sum_t gamma^t H_t`.
+#[derive(Clone, Copy, Debug)]
+pub struct GradientTerm<'a> {
+    /// The expression, as sampled.
+    pub tokens: &'a [u8],
+    /// The weight of its negative log-likelihood: the policy gradient's advantage share.
+    pub nll_weight: f64,
+    /// The weight of its discounted entropy, which the loss subtracts.
+    pub entropy_weight: f64,
+}
+
+/// One term's backward pass: the forward trace, and per step `t` the derivatives with respect to
+/// the logits (`dz_out[t * L..]`) and to the gate pre-activations (`dz[t * 4H..]`).
+struct Backward {
+    steps: Vec<CellTrace>,
+    dz_out: Vec<f64>,
+    dz: Vec<f64>,
+}
+
 impl Generator {
     /// A generator for `library` with `hidden` LSTM units, initialized as the reference does.
     pub fn new(library: &Library, hidden: usize, rng: &mut ChaCha12Rng) -> Generator {
@@ -314,60 +333,100 @@ impl Generator {
         (nlp, entropy)
     }
 
-    // The loss's three weights are separate arguments so that call sites name each.
-    #[allow(clippy::too_many_arguments)]
-    /// Adds to `grad` the gradient of `nll_weight * (-log p(tokens)) - entropy_weight *
-    /// sum_t gamma^t H_t` with respect to the parameters.
-    pub fn accumulate_gradient(
+    /// Adds to `grad` the gradient of the sum of `terms` with respect to the parameters.
+    ///
+    /// The expressions' backward passes run in parallel in the current rayon pool, and so does
+    /// the accumulation, split by rows of the parameter layout. Every parameter still receives
+    /// its additions in one order, term by term and within a term from the last step to the
+    /// first, so `grad` is the same bit for bit whatever the number of threads.
+    pub fn accumulate_gradients(
         &self,
         library: &Library,
         prior: &Prior,
-        tokens: &[u8],
-        nll_weight: f64,
-        entropy_weight: f64,
+        terms: &[GradientTerm<'_>],
         gamma: f64,
         grad: &mut [f64],
     ) {
         let sh = &self.shape;
+        let (n, l, g, inputs) = (sh.hidden, sh.tokens, sh.gates(), sh.inputs());
+        let passes: Vec<Backward> = terms.par_iter().map(|term| self.backward(library, prior, term, gamma)).collect();
+        // `[Wx | Wh | b]` are rows of `4H`, `[Wo | bo]` rows of `L`: see `Generator::params`.
+        let (cell, output) = grad[..sh.len()].split_at_mut(sh.wo());
+        rayon::join(
+            || {
+                cell.par_chunks_mut(g).enumerate().for_each(|(r, row)| {
+                    for pass in &passes {
+                        for t in (0..pass.steps.len()).rev() {
+                            let s = &pass.steps[t];
+                            let dz = &pass.dz[t * g..(t + 1) * g];
+                            if r < inputs {
+                                if s.parent == r || s.sibling == r {
+                                    row.iter_mut().zip(dz).for_each(|(w, d)| *w += d);
+                                }
+                            } else if r < inputs + n {
+                                let hp = if t > 0 { pass.steps[t - 1].h[r - inputs] } else { 0.0 };
+                                row.iter_mut().zip(dz).for_each(|(w, d)| *w += hp * d);
+                            } else {
+                                row.iter_mut().zip(dz).for_each(|(w, d)| *w += d);
+                            }
+                        }
+                    }
+                });
+            },
+            || {
+                output.par_chunks_mut(l).enumerate().for_each(|(j, row)| {
+                    for pass in &passes {
+                        for t in (0..pass.steps.len()).rev() {
+                            let dz_out = &pass.dz_out[t * l..(t + 1) * l];
+                            if j < n {
+                                let hj = pass.steps[t].h[j];
+                                row.iter_mut().zip(dz_out).for_each(|(w, d)| *w += hj * d);
+                            } else {
+                                row.iter_mut().zip(dz_out).for_each(|(w, d)| *w += d);
+                            }
+                        }
+                    }
+                });
+            },
+        );
+    }
+
+    /// One term's backward pass through time: its trace and, per step, the term's derivatives
+    /// with respect to the output logits and the gate pre-activations. Reads only the
+    /// parameters, so terms can run in parallel.
+    fn backward(&self, library: &Library, prior: &Prior, term: &GradientTerm<'_>, gamma: f64) -> Backward {
+        let sh = &self.shape;
         let (n, l, gsz) = (sh.hidden, sh.tokens, sh.gates());
+        let tokens = term.tokens;
         let steps = self.trace(library, prior, tokens);
+        let mut dz_out_all = vec![0.0; steps.len() * l];
+        let mut dz_all = vec![0.0; steps.len() * gsz];
         let mut dh_next = vec![0.0; n];
         let mut dc_next = vec![0.0; n];
-        let mut dz_out = vec![0.0; l];
-        let mut dz = vec![0.0; gsz];
         let mut dh = vec![0.0; n];
         let zeros = vec![0.0; n];
         for t in (0..steps.len()).rev() {
             let s = &steps[t];
             let a = usize::from(tokens[t]);
-            let coeff = entropy_weight * gamma.powi(t as i32);
+            let coeff = term.entropy_weight * gamma.powi(t as i32);
+            let dz_out = &mut dz_out_all[t * l..(t + 1) * l];
             // d/dz of nll_weight * (-log p_a) - coeff * H, over the tokens the prior allows.
             for (k, slot) in dz_out.iter_mut().enumerate() {
                 let p = s.probs[k];
-                let mut d = nll_weight * (p - if k == a { 1.0 } else { 0.0 });
+                let mut d = term.nll_weight * (p - if k == a { 1.0 } else { 0.0 });
                 if p > 0.0 {
                     d += coeff * p * (s.log_probs[k] + s.entropy);
                 }
                 *slot = d;
             }
-            // Output layer.
-            for j in 0..n {
-                let hj = s.h[j];
-                let row = &mut grad[sh.wo() + j * l..sh.wo() + (j + 1) * l];
+            // Through the output layer.
+            for (j, dh_j) in dh.iter_mut().enumerate() {
                 let wrow = &self.params[sh.wo() + j * l..sh.wo() + (j + 1) * l];
-                let mut acc = dh_next[j];
-                for k in 0..l {
-                    row[k] += hj * dz_out[k];
-                    acc += wrow[k] * dz_out[k];
-                }
-                dh[j] = acc;
+                *dh_j = wrow.iter().zip(dz_out.iter()).fold(dh_next[j], |acc, (w, d)| acc + w * d);
             }
-            for k in 0..l {
-                grad[sh.bo() + k] += dz_out[k];
-            }
-            // The cell.
+            // Through the cell.
+            let dz = &mut dz_all[t * gsz..(t + 1) * gsz];
             let c_prev: &[f64] = if t > 0 { &steps[t - 1].c } else { &zeros };
-            let h_prev: &[f64] = if t > 0 { &steps[t - 1].h } else { &zeros };
             for j in 0..n {
                 let tc = tanh(s.c[j]);
                 let d_o = dh[j] * tc;
@@ -381,23 +440,12 @@ impl Generator {
                 dz[2 * n + j] = d_f * s.f[j] * (1.0 - s.f[j]);
                 dz[3 * n + j] = d_o * s.o[j] * (1.0 - s.o[j]);
             }
-            for k in 0..gsz {
-                grad[sh.bias() + k] += dz[k];
-                grad[sh.wx() + s.parent * gsz + k] += dz[k];
-                grad[sh.wx() + s.sibling * gsz + k] += dz[k];
-            }
-            for j in 0..n {
-                let row = &mut grad[sh.wh() + j * gsz..sh.wh() + (j + 1) * gsz];
+            for (j, dh_j) in dh_next.iter_mut().enumerate() {
                 let wrow = &self.params[sh.wh() + j * gsz..sh.wh() + (j + 1) * gsz];
-                let hp = h_prev[j];
-                let mut acc = 0.0;
-                for k in 0..gsz {
-                    row[k] += hp * dz[k];
-                    acc += wrow[k] * dz[k];
-                }
-                dh_next[j] = acc;
+                *dh_j = wrow.iter().zip(dz.iter()).fold(0.0, |acc, (w, d)| acc + w * d);
             }
         }
+        Backward { steps, dz_out: dz_out_all, dz: dz_all }
     }
 }
 
@@ -569,9 +617,11 @@ mod tests {
                 .sum()
         };
         let mut grad = vec![0.0; generator.params().len()];
-        for s in &samples {
-            generator.accumulate_gradient(&library, &prior, &s.tokens, w_nll, w_ent, gamma, &mut grad);
-        }
+        let terms: Vec<GradientTerm> = samples
+            .iter()
+            .map(|s| GradientTerm { tokens: &s.tokens, nll_weight: w_nll, entropy_weight: w_ent })
+            .collect();
+        generator.accumulate_gradients(&library, &prior, &terms, gamma, &mut grad);
         let mut worst: f64 = 0.0;
         let mut checked = 0;
         for k in (0..grad.len()).step_by(3) {
@@ -592,6 +642,28 @@ mod tests {
         }
         assert!(checked > 300, "{checked}");
         assert!(worst < 1e-5, "worst relative error {worst}");
+    }
+
+    #[test]
+    fn the_gradient_is_the_same_on_any_number_of_threads() {
+        let (library, prior, generator) = setup();
+        let mut rng = ChaCha12Rng::seed_from_u64(5);
+        let samples = generator.sample(&library, &prior, 24, 0.85, &mut rng);
+        let terms: Vec<GradientTerm> = samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| GradientTerm { tokens: &s.tokens, nll_weight: 0.1 * i as f64 - 1.0, entropy_weight: 0.02 })
+            .collect();
+        let gradient = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut grad = vec![0.0; generator.params().len()];
+            pool.install(|| generator.accumulate_gradients(&library, &prior, &terms, 0.85, &mut grad));
+            grad.iter().map(|g| g.to_bits()).collect::<Vec<u64>>()
+        };
+        let one = gradient(1);
+        assert!(one.iter().filter(|&&b| f64::from_bits(b) != 0.0).count() > one.len() / 2);
+        assert_eq!(one, gradient(2));
+        assert_eq!(one, gradient(5));
     }
 
     #[test]

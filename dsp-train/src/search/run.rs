@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::front::{self, Front};
-use super::generator::{Adam, Generator};
+use super::generator::{Adam, Generator, GradientTerm};
 use super::library::Library;
 use super::prior::Prior;
 use super::warm_start::WarmStartRecord;
@@ -292,8 +292,8 @@ pub trait Scorer: Sync {
 /// `R - R_eps`, negative log-likelihoods and discounted entropies:
 /// `mean[(R - R_eps) * (-log p)] - eta * mean[sum_t gamma^t H_t]`.
 ///
-/// [`run`] descends its gradient, accumulated per sample by
-/// [`Generator::accumulate_gradient`] with weights `advantage / n` and `eta / n`.
+/// [`run`] descends its gradient, accumulated by [`Generator::accumulate_gradients`] from one
+/// term per kept sample with weights `advantage / n` and `eta / n`.
 pub fn risk_seeking_loss(kept: &[(f64, f64, f64)], eta: f64) -> f64 {
     let n = kept.len() as f64;
     let pg: f64 = kept.iter().map(|(advantage, nlp, _)| advantage * nlp).sum::<f64>() / n;
@@ -650,19 +650,15 @@ pub fn iterate<S: Scorer>(
     let scaled: Vec<f64> = exact.iter().map(|r| r.map_or(f64::NEG_INFINITY, scale)).collect();
     let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
     let n_kept = kept.len() as f64;
-    let mut grad = vec![0.0; state.generator.params().len()];
     let policy_gradient = config.pqt.as_ref().is_none_or(|q| q.use_pg);
-    for &(i, advantage) in &kept {
-        state.generator.accumulate_gradient(
-            library,
-            prior,
-            &batch[i].tokens,
-            if policy_gradient { advantage / n_kept } else { 0.0 },
-            config.entropy_weight / n_kept,
-            config.entropy_gamma,
-            &mut grad,
-        );
-    }
+    let mut terms: Vec<GradientTerm> = kept
+        .iter()
+        .map(|&(i, advantage)| GradientTerm {
+            tokens: &batch[i].tokens,
+            nll_weight: if policy_gradient { advantage / n_kept } else { 0.0 },
+            entropy_weight: config.entropy_weight / n_kept,
+        })
+        .collect();
     if let Some(q) = &config.pqt {
         // The kept samples' best (the first at equal reward) enters the queue.
         let best_kept = kept.iter().map(|&(i, _)| i).fold(None, |b: Option<usize>, i| match (b, exact[i]) {
@@ -675,17 +671,15 @@ pub fn iterate<S: Scorer>(
         }
         for _ in 0..q.batch_size {
             let pick = state.rng.gen_range(0..state.queue.len());
-            state.generator.accumulate_gradient(
-                library,
-                prior,
-                &state.queue[pick].tokens,
-                q.weight / q.batch_size as f64,
-                0.0,
-                config.entropy_gamma,
-                &mut grad,
-            );
+            terms.push(GradientTerm {
+                tokens: &state.queue[pick].tokens,
+                nll_weight: q.weight / q.batch_size as f64,
+                entropy_weight: 0.0,
+            });
         }
     }
+    let mut grad = vec![0.0; state.generator.params().len()];
+    state.generator.accumulate_gradients(library, prior, &terms, config.entropy_gamma, &mut grad);
     let (params, adam) = (state.generator.params_mut(), &mut state.adam);
     adam.step(params, &grad);
 
