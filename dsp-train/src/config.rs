@@ -442,6 +442,7 @@ impl SearchConfig {
         if let Some(restarts) = flags.restarts {
             config.restarts = restarts;
         }
+        config.anchoring.budgets.extend(&flags.budgets);
         if flags.no_constant_optimization {
             config.constant_optimization.enabled = false;
         }
@@ -685,8 +686,9 @@ pub struct AnchoringConfig {
     /// `budget`; a multiple of the batch size. Rounds differ in cost and difficulty by orders
     /// of magnitude: a dimension whose candidates topple the agent at once scores hundreds of
     /// them a second and may need many more gradient steps than one scored at a few a second.
-    /// A resume cannot change these: a raised `--budget` reaches only the rounds without one.
-    /// Not written when empty, so that configurations without it keep their fingerprints.
+    /// `--budget DIM=N` sets one; a resume may raise one (docs/anchoring.md), and a raised
+    /// plain `--budget` reaches only the rounds without one. Not written when empty, so that
+    /// configurations without it serialize as they did before it existed.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub budgets: BTreeMap<usize, usize>,
 }
@@ -858,8 +860,10 @@ impl AnchoringConfig {
 pub struct Overrides {
     /// `--seed`: replaces [`SearchConfig::seed`].
     pub seed: Option<u64>,
-    /// `--budget`: replaces [`SearchConfig::budget`].
+    /// `--budget N`: replaces [`SearchConfig::budget`].
     pub budget: Option<usize>,
+    /// `--budget DIM=N`: entries of [`AnchoringConfig::budgets`], over the config file's.
+    pub budgets: BTreeMap<usize, usize>,
     /// `--restarts`: replaces [`SearchConfig::restarts`].
     pub restarts: Option<usize>,
     /// `--no-constant-optimization`: turns [`ConstantOptimization::enabled`] off.

@@ -306,9 +306,10 @@ fn errors_are_one_line_with_a_non_zero_exit() {
     assert!(!d.join("out").exists(), "a failed search left an output directory");
 }
 
-/// A round with a budget of its own (`anchoring.budgets`) runs to it; the policy's provenance
-/// holds the search's configuration; a raised `--budget` that could only reach such a round
-/// is refused.
+/// A round with a budget of its own (`--budget DIM=N`, `anchoring.budgets`) runs to it; the
+/// policy's provenance holds the search's configuration; on resume, a raised `--budget` that
+/// could only reach such a round is refused, and `--budget DIM=N` raises the round itself if it
+/// is still to come or the last one, never below what it was.
 #[cfg(feature = "box2d")]
 #[test]
 fn a_round_with_its_own_budget_runs_to_it() {
@@ -316,7 +317,7 @@ fn a_round_with_its_own_budget_runs_to_it() {
     let config = dir.path().join("tiny.json");
     std::fs::write(
         &config,
-        r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 5}, "anchoring": {"budgets": {"2": 400}},
+        r#"{"budget": 200, "restarts": 1, "evaluation": {"episodes": 5},
             "validation": {"episodes": 2}, "constant_optimization": {"episodes": 2, "evaluations": 10}}"#,
     )
     .unwrap();
@@ -329,20 +330,48 @@ fn a_round_with_its_own_budget_runs_to_it() {
         out.to_str().unwrap(),
         "--config",
         config.to_str().unwrap(),
+        "--budget",
+        "2=400",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let rows = |round: &str| std::fs::read_to_string(out.join(round).join("log.csv")).unwrap().lines().count() - 1;
     assert_eq!((rows("round-1-a1"), rows("round-2-a2")), (1, 2));
-    let policy: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
-    assert_eq!(policy["provenance"]["config"]["budget"], 200);
-    assert_eq!(policy["provenance"]["config"]["anchoring"]["budgets"]["2"], 400);
-    let raised = dsp_train(&["search", "--resume", out.to_str().unwrap(), "--budget", "600"]);
-    assert_eq!(raised.status.code(), Some(1), "{}", stderr(&raised));
-    assert!(stderr(&raised).contains("has a budget of its own (400, anchoring.budgets)"), "{}", stderr(&raised));
-    let again = dsp_train(&["search", "--resume", out.to_str().unwrap()]);
+    let provenance = || -> serde_json::Value {
+        let policy: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
+        policy["provenance"]["config"].clone()
+    };
+    assert_eq!(provenance()["budget"], 200);
+    assert_eq!(provenance()["anchoring"]["budgets"]["2"], 400);
+    let resume = |budgets: &[&str]| {
+        let mut args = vec!["search", "--resume", out.to_str().unwrap()];
+        for b in budgets {
+            args.extend(["--budget", b]);
+        }
+        dsp_train(&args)
+    };
+    let refused = |o: &std::process::Output, message: &str| {
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(o));
+        assert!(stderr(o).contains(message), "{}", stderr(o));
+    };
+    refused(
+        &resume(&["600"]),
+        "has a budget of its own (400, anchoring.budgets), so a raised budget has nothing to search; raise that one with --budget 2=N",
+    );
+    refused(&resume(&["1=400"]), "--budget 1=400: the round of dimension 1 is recorded");
+    refused(
+        &resume(&["2=200"]),
+        "--budget 2=200: a resumed search's budgets can only be raised (dimension 2's is 400)",
+    );
+    refused(&resume(&["2=600", "2=800"]), "dimension 2's budget is given twice");
+    let again = resume(&[]);
     assert!(again.status.success(), "{}", stderr(&again));
-    assert!(stdout(&again).contains("is finished") && !stdout(&again).contains("raise --budget"), "{}", stdout(&again));
+    assert!(stdout(&again).contains("is finished (policy.json); raise --budget 2=N"), "{}", stdout(&again));
+    // The last round continues to its raised budget; the first stays as recorded.
+    let raised = resume(&["2=600"]);
+    assert!(raised.status.success(), "{}", stderr(&raised));
+    assert_eq!((rows("round-1-a1"), rows("round-2-a2")), (1, 3));
+    assert_eq!(provenance()["anchoring"]["budgets"]["2"], 600);
 }
 
 /// Multi-action: the anchoring rounds through the command line, on LunarLander. A search

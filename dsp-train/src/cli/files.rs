@@ -157,9 +157,19 @@ struct ConfigFile {
 }
 
 /// What a checkpoint must have been written under: a hash of the environment, every field of
-/// the configuration but the budget (which a resume may raise; docs/training.md), and the
-/// anchor network's file (`anchor`, empty without one), whose weights shape every reward.
+/// the configuration but the budgets (`budget` and `anchoring.budgets`, which a resume may
+/// raise; docs/training.md), and the anchor network's file (`anchor`, empty without one), whose
+/// weights shape every reward.
 pub fn fingerprint(env: &str, config: &SearchConfig, anchor: &str) -> Result<String, String> {
+    let mut bound = config.clone();
+    bound.anchoring.budgets.clear();
+    fingerprint_covering_budgets(env, &bound, anchor)
+}
+
+/// The fingerprint as dsp wrote it while `anchoring.budgets` was part of it (before a resume
+/// could raise a round's budget). The two agree on a configuration without round budgets; a
+/// search started then resumes under the fingerprint it has, with its round budgets unchanged.
+pub fn fingerprint_covering_budgets(env: &str, config: &SearchConfig, anchor: &str) -> Result<String, String> {
     use sha2::Digest;
     let mut bound = config.clone();
     bound.budget = 0;
@@ -372,4 +382,27 @@ pub fn read_front(dir: &Path) -> Result<FrontFile, String> {
         return Err(format!("{}: format {:?}, expected {FRONT_FORMAT:?}", path.display(), front.format));
     }
     Ok(front)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fingerprint_leaves_out_the_budgets_and_keeps_older_ones_without_round_budgets() {
+        let plain = SearchConfig::default();
+        let mut raised = plain.clone();
+        raised.budget *= 2;
+        raised.anchoring.budgets.insert(2, 40_000);
+        let print = |c: &SearchConfig| fingerprint("Env-v0", c, "").unwrap();
+        let covering = |c: &SearchConfig| fingerprint_covering_budgets("Env-v0", c, "").unwrap();
+        assert_eq!(print(&plain), print(&raised));
+        // What searches without round budgets were written with, then and now.
+        assert_eq!(print(&plain), covering(&plain));
+        assert_ne!(covering(&plain), covering(&raised));
+        let mut other = plain.clone();
+        other.seed += 1;
+        assert_ne!(print(&plain), print(&other));
+        assert_ne!(print(&plain), fingerprint("Env-v0", &plain, "{}").unwrap());
+    }
 }

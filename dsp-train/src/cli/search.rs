@@ -3,8 +3,9 @@
 //! Everything the flags, the config file and the directory say is checked before the first
 //! file is written (docs/training.md, "Run directories"): a new search refuses a directory that
 //! holds files unless `--force`, and a resumed one keeps the configuration it started with
-//! (only `--budget` may be raised).
+//! (only budgets may be raised: `--budget N`, `--budget DIM=N`).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -45,9 +46,10 @@ pub struct SearchArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Expressions sampled per restart, a multiple of the batch size (rounded down to one).
-    /// With --resume it may be raised: the runs continue to the new budget.
-    #[arg(long, allow_negative_numbers = true)]
-    budget: Option<usize>,
+    /// Multi-action: `DIM=N` gives the round that searches dimension DIM a budget of its own
+    /// (repeatable). With --resume either may be raised: the runs continue to the new budget.
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_budget)]
+    budget: Vec<BudgetArg>,
     /// Independent restarts; the best is kept.
     #[arg(long, allow_negative_numbers = true)]
     restarts: Option<usize>,
@@ -77,6 +79,45 @@ pub struct SearchArgs {
 
 fn parse_selection(text: &str) -> Result<Selection, String> {
     text.parse()
+}
+
+/// One `--budget`: every round's (`N`) or one round's (`DIM=N`).
+#[derive(Clone, Copy, Debug)]
+enum BudgetArg {
+    All(usize),
+    Round { dim: usize, budget: usize },
+}
+
+fn parse_budget(text: &str) -> Result<BudgetArg, String> {
+    let count = |s: &str| s.trim().parse::<usize>().map_err(|_| format!("{s:?} is not a number of expressions"));
+    match text.split_once('=') {
+        None => Ok(BudgetArg::All(count(text)?)),
+        Some((dim, budget)) => {
+            let dim = dim.trim().parse::<usize>().map_err(|_| format!("{dim:?} is not a dimension number"))?;
+            Ok(BudgetArg::Round { dim, budget: count(budget)? })
+        }
+    }
+}
+
+/// The budget the `--budget` flags give every round, and the rounds' own; each at most once.
+fn budget_flags(args: &[BudgetArg]) -> Result<(Option<usize>, BTreeMap<usize, usize>), Failure> {
+    let mut all = None;
+    let mut rounds = BTreeMap::new();
+    for &arg in args {
+        match arg {
+            BudgetArg::All(budget) => {
+                if all.replace(budget).is_some() {
+                    return Err("--budget: the budget of every round is given twice".into());
+                }
+            }
+            BudgetArg::Round { dim, budget } => {
+                if rounds.insert(dim, budget).is_some() {
+                    return Err(format!("--budget {dim}=...: dimension {dim}'s budget is given twice").into());
+                }
+            }
+        }
+    }
+    Ok((all, rounds))
 }
 
 #[cfg(feature = "mpi")]
@@ -110,6 +151,11 @@ struct Setup {
     write_config: bool,
     /// On resume, the fingerprint config.json was written with.
     stored_fingerprint: Option<String>,
+    /// On resume, the round budgets config.json holds, before any raise (an older fingerprint
+    /// covers them).
+    stored_budgets: BTreeMap<usize, usize>,
+    /// On resume, the dimensions whose rounds `--budget DIM=N` raised.
+    raised_rounds: Vec<usize>,
 }
 
 /// A new search: the defaults for the environment, then the config file, then the flags.
@@ -123,9 +169,11 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         )),
         None => None,
     };
+    let (budget, budgets) = budget_flags(&args.budget)?;
     let flags = Overrides {
         seed: args.seed,
-        budget: args.budget,
+        budget,
+        budgets,
         restarts: args.restarts,
         no_constant_optimization: args.no_constant_optimization,
         anchor: args.anchor.clone(),
@@ -162,10 +210,20 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         };
         return Err(format!("--out {}: {what}", out.display()).into());
     }
-    Ok(Setup { env_id, out, config, anchor_file, resuming: false, write_config: true, stored_fingerprint: None })
+    Ok(Setup {
+        env_id,
+        out,
+        config,
+        anchor_file,
+        resuming: false,
+        write_config: true,
+        stored_fingerprint: None,
+        stored_budgets: BTreeMap::new(),
+        raised_rounds: Vec::new(),
+    })
 }
 
-/// A resumed search: the directory's configuration, which no flag may change but a budget raise.
+/// A resumed search: the directory's configuration, which no flag may change but a budget's raise.
 fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
     let (env_id, mut config, stored_fingerprint) = files::read_config(dir)?;
     let keep = |flag: &str, given: String, stored: String| -> Result<(), String> {
@@ -189,8 +247,25 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
     if args.no_constant_optimization && config.constant_optimization.enabled {
         return Err("--no-constant-optimization: a resumed search keeps its configuration (constant optimization on); start a new search to change it".into());
     }
-    let mut write_config = false;
-    if let Some(budget) = args.budget {
+    let (budget, budgets) = budget_flags(&args.budget)?;
+    let stored_budgets = config.anchoring.budgets.clone();
+    let mut raised_rounds = Vec::new();
+    // Before the plain budget's raise: what each round has been running to.
+    for (&dim, &budget) in &budgets {
+        let current = stored_budgets.get(&dim).copied().unwrap_or(config.budget);
+        if budget < current {
+            return Err(format!(
+                "--budget {dim}={budget}: a resumed search's budgets can only be raised (dimension {dim}'s is {current})"
+            )
+            .into());
+        }
+        if budget != current {
+            raised_rounds.push(dim);
+        }
+    }
+    let mut write_config = !raised_rounds.is_empty();
+    config.anchoring.budgets.extend(budgets);
+    if let Some(budget) = budget {
         if budget < config.budget {
             return Err(format!(
                 "--budget {budget}: a resumed search's budget can only be raised (it is {})",
@@ -198,7 +273,7 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
             )
             .into());
         }
-        write_config = budget != config.budget;
+        write_config |= budget != config.budget;
         config.budget = budget;
     }
     Ok(Setup {
@@ -209,6 +284,8 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
         resuming: true,
         write_config,
         stored_fingerprint: Some(stored_fingerprint),
+        stored_budgets,
+        raised_rounds,
     })
 }
 
@@ -217,7 +294,17 @@ pub fn run(args: SearchArgs) -> CommandResult {
         Some(dir) => resumed_search(&args, dir)?,
         None => new_search(&args)?,
     };
-    let Setup { env_id, out, mut config, anchor_file, resuming, write_config, stored_fingerprint } = setup;
+    let Setup {
+        env_id,
+        out,
+        mut config,
+        anchor_file,
+        resuming,
+        write_config,
+        stored_fingerprint,
+        stored_budgets,
+        raised_rounds,
+    } = setup;
     let registration = env::lookup(&env_id)?;
     let spec = env::make(&env_id)?.spec().clone();
 
@@ -240,8 +327,25 @@ pub fn run(args: SearchArgs) -> CommandResult {
     config.validate_for(&spec, anchor.is_some()).map_err(|e| format!("config: {e}"))?;
     let plan = Plan::new(&spec, &config.anchoring, anchor).map_err(|e| format!("config: {e}"))?;
     // The anchor's weights are part of what a checkpoint was computed under.
-    let fingerprint = files::fingerprint(&spec.qualified_id(), &config, &anchor_text)?;
+    let mut fingerprint = files::fingerprint(&spec.qualified_id(), &config, &anchor_text)?;
+    let mut budgets_fixed = false;
     if let Some(stored) = &stored_fingerprint {
+        let mut as_stored = config.clone();
+        as_stored.anchoring.budgets = stored_budgets;
+        if *stored != fingerprint
+            && *stored == files::fingerprint_covering_budgets(&spec.qualified_id(), &as_stored, &anchor_text)?
+        {
+            // Started under the fingerprint that covered the round budgets: it keeps that one.
+            if !raised_rounds.is_empty() {
+                return Err(format!(
+                    "{}: written by an earlier dsp, whose fingerprint covers anchoring.budgets, so a round's budget cannot be raised on resume (--budget N still raises the others)",
+                    out.join("config.json").display()
+                )
+                .into());
+            }
+            fingerprint = stored.clone();
+            budgets_fixed = true;
+        }
         if *stored != fingerprint {
             return Err(format!(
                 "{}: its content no longer matches the fingerprint it was written with (the configuration or the anchor network changed: {stored}, now {fingerprint}); a search resumes only under what it started with (start a new one with --force to change it)",
@@ -271,21 +375,40 @@ pub fn run(args: SearchArgs) -> CommandResult {
             }
         }
     }
-    // A raised budget searches further only in the rounds it applies to: once every round is
-    // recorded, that is the last one, unless it has a budget of its own.
+    // A raised budget searches further only in the rounds it applies to: those not yet
+    // recorded, and the last one once every round is.
     let last_dim = plan.rounds[n_rounds - 1] + 1;
-    let last_has_own_budget = config.anchoring.budgets.get(&last_dim);
-    if resuming && records.len() == n_rounds && write_config {
-        if let Some(own) = last_has_own_budget {
+    let last_has_own_budget = config.anchoring.budgets.contains_key(&last_dim);
+    for &dim in &raised_rounds {
+        let Some(k) = plan.rounds.iter().position(|&d| d + 1 == dim) else { continue };
+        if k < records.len() && !(k == n_rounds - 1 && records.len() == n_rounds) {
             return Err(format!(
-                "--budget {}: every round is recorded, and the last one (dimension {last_dim}) has a budget of its own ({own}, anchoring.budgets), so a raised budget has nothing to search",
-                config.budget
+                "--budget {dim}={}: the round of dimension {dim} is recorded ({}), and the rounds after it were searched against its result, so it cannot search further",
+                config.anchoring.budgets[&dim],
+                out.join(files::ROUNDS_FILE).display()
             )
             .into());
         }
     }
+    if resuming
+        && records.len() == n_rounds
+        && write_config
+        && last_has_own_budget
+        && !raised_rounds.contains(&last_dim)
+    {
+        let hint = if budgets_fixed { String::new() } else { format!("; raise that one with --budget {last_dim}=N") };
+        return Err(format!(
+            "--budget {}: every round is recorded, and the last one (dimension {last_dim}) has a budget of its own ({}, anchoring.budgets), so a raised budget has nothing to search{hint}",
+            config.budget, config.anchoring.budgets[&last_dim]
+        )
+        .into());
+    }
     if resuming && records.len() == n_rounds && !write_config && files::has_finished_policy(&out) {
-        let hint = if last_has_own_budget.is_some() { "" } else { "; raise --budget to search further" };
+        let hint = match (last_has_own_budget, budgets_fixed) {
+            (false, _) => "; raise --budget to search further".to_string(),
+            (true, false) => format!("; raise --budget {last_dim}=N to search further"),
+            (true, true) => String::new(),
+        };
         say!("the search in {} is finished (policy.json){hint}", out.display());
         return Ok(Outcome::Done);
     }
