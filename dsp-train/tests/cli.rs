@@ -361,7 +361,7 @@ fn a_round_with_its_own_budget_runs_to_it() {
     refused(&resume(&["1=400"]), "--budget 1=400: the round of dimension 1 is recorded");
     refused(
         &resume(&["2=200"]),
-        "--budget 2=200: a resumed search's budgets can only be raised (dimension 2's is 400)",
+        "--budget 2=200: a resumed search's budgets can only be raised, and that round runs to 400",
     );
     refused(&resume(&["2=600", "2=800"]), "dimension 2's budget is given twice");
     let again = resume(&[]);

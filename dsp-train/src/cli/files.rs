@@ -150,7 +150,8 @@ pub fn clear_run(dir: &Path) -> Result<(), String> {
 #[derive(Serialize, Deserialize)]
 struct ConfigFile {
     env: String,
-    /// [`fingerprint`] of `env` and `config`, as the checkpoints carry it.
+    /// The fingerprint of `env` and `config` the search was written with ([`fingerprint`], or
+    /// [`fingerprint_covering_budgets`] for a search from before), as its checkpoints carry it.
     #[serde(default)]
     fingerprint: String,
     config: SearchConfig,
@@ -211,7 +212,7 @@ pub fn read_config(dir: &Path) -> Result<(String, SearchConfig, String), String>
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {
     format: String,
-    /// The [`fingerprint`] of the configuration the states were computed under.
+    /// The fingerprint of the configuration the states were computed under (as config.json's).
     fingerprint: String,
     states: Vec<RunState>,
 }

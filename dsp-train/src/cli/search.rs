@@ -46,7 +46,7 @@ pub struct SearchArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Expressions sampled per restart, a multiple of the batch size (rounded down to one).
-    /// Multi-action: `DIM=N` gives the round that searches dimension DIM a budget of its own
+    /// `DIM=N` gives the round that searches action dimension DIM a budget of its own
     /// (repeatable). With --resume either may be raised: the runs continue to the new budget.
     #[arg(long, allow_negative_numbers = true, value_parser = parse_budget)]
     budget: Vec<BudgetArg>,
@@ -99,25 +99,82 @@ fn parse_budget(text: &str) -> Result<BudgetArg, String> {
     }
 }
 
-/// The budget the `--budget` flags give every round, and the rounds' own; each at most once.
-fn budget_flags(args: &[BudgetArg]) -> Result<(Option<usize>, BTreeMap<usize, usize>), Failure> {
+/// The budget the `--budget` flags give every round, and the rounds' own; each at most once,
+/// each rounded down to a multiple of `batch_size` (with a note).
+fn budget_flags(args: &[BudgetArg], batch_size: usize) -> Result<BudgetFlags, Failure> {
+    let mut flags = BudgetFlags::default();
+    let mut round = |flag: String, budget: usize| {
+        let rounded = budget / batch_size.max(1) * batch_size.max(1);
+        if rounded != budget {
+            flags.notes.push(format!(
+                "note: {flag} is not a multiple of the batch size {batch_size}: it is {rounded} expressions per restart ({} iterations)",
+                rounded / batch_size.max(1)
+            ));
+        }
+        rounded
+    };
     let mut all = None;
     let mut rounds = BTreeMap::new();
     for &arg in args {
         match arg {
             BudgetArg::All(budget) => {
-                if all.replace(budget).is_some() {
+                if all.replace(round(format!("--budget {budget}"), budget)).is_some() {
                     return Err("--budget: the budget of every round is given twice".into());
                 }
             }
             BudgetArg::Round { dim, budget } => {
-                if rounds.insert(dim, budget).is_some() {
+                if rounds.insert(dim, round(format!("--budget {dim}={budget}"), budget)).is_some() {
                     return Err(format!("--budget {dim}=...: dimension {dim}'s budget is given twice").into());
                 }
             }
         }
     }
-    Ok((all, rounds))
+    flags.all = all;
+    flags.rounds = rounds;
+    Ok(flags)
+}
+
+/// What the `--budget` flags say, rounded to whole batches.
+#[derive(Debug, Default)]
+struct BudgetFlags {
+    all: Option<usize>,
+    rounds: BTreeMap<usize, usize>,
+    notes: Vec<String>,
+}
+
+/// A resumed search's `config` with the `--budget` flags applied: each may only raise what it
+/// names. Returns the dimensions whose own budget rose; `config` changed if any did or the
+/// plain budget rose.
+fn raise_budgets(config: &mut SearchConfig, flags: &BudgetFlags) -> Result<Vec<usize>, Failure> {
+    let mut raised = Vec::new();
+    // Each round against what it has been running to: its own budget, else the plain one
+    // before this resume's raise.
+    for (&dim, &budget) in &flags.rounds {
+        let current = config.anchoring.budgets.get(&dim).copied().unwrap_or(config.budget);
+        if budget < current {
+            return Err(format!(
+                "--budget {dim}={budget}: a resumed search's budgets can only be raised, and that round runs to {current}"
+            )
+            .into());
+        }
+        if budget > current {
+            raised.push(dim);
+        }
+    }
+    for &dim in &raised {
+        config.anchoring.budgets.insert(dim, flags.rounds[&dim]);
+    }
+    if let Some(budget) = flags.all {
+        if budget < config.budget {
+            return Err(format!(
+                "--budget {budget}: a resumed search's budget can only be raised (it is {})",
+                config.budget
+            )
+            .into());
+        }
+        config.budget = budget;
+    }
+    Ok(raised)
 }
 
 #[cfg(feature = "mpi")]
@@ -146,7 +203,7 @@ struct Setup {
     /// The user's anchor file's text, to copy into the directory.
     anchor_file: Option<String>,
     resuming: bool,
-    /// Whether config.json must be (re)written: always for a new search; on resume, when the
+    /// Whether config.json must be (re)written: always for a new search; on resume, when a
     /// budget was raised.
     write_config: bool,
     /// On resume, the fingerprint config.json was written with.
@@ -169,11 +226,18 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         )),
         None => None,
     };
-    let (budget, budgets) = budget_flags(&args.budget)?;
+    // The batch size the budgets are rounded to is the config file's, if it sets one.
+    let batch_size =
+        SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &Overrides::default())?
+            .batch_size;
+    let budgets = budget_flags(&args.budget, batch_size)?;
+    for note in &budgets.notes {
+        tell!("{note}");
+    }
     let flags = Overrides {
         seed: args.seed,
-        budget,
-        budgets,
+        budget: budgets.all,
+        budgets: budgets.rounds,
         restarts: args.restarts,
         no_constant_optimization: args.no_constant_optimization,
         anchor: args.anchor.clone(),
@@ -247,35 +311,14 @@ fn resumed_search(args: &SearchArgs, dir: &Path) -> Result<Setup, Failure> {
     if args.no_constant_optimization && config.constant_optimization.enabled {
         return Err("--no-constant-optimization: a resumed search keeps its configuration (constant optimization on); start a new search to change it".into());
     }
-    let (budget, budgets) = budget_flags(&args.budget)?;
-    let stored_budgets = config.anchoring.budgets.clone();
-    let mut raised_rounds = Vec::new();
-    // Before the plain budget's raise: what each round has been running to.
-    for (&dim, &budget) in &budgets {
-        let current = stored_budgets.get(&dim).copied().unwrap_or(config.budget);
-        if budget < current {
-            return Err(format!(
-                "--budget {dim}={budget}: a resumed search's budgets can only be raised (dimension {dim}'s is {current})"
-            )
-            .into());
-        }
-        if budget != current {
-            raised_rounds.push(dim);
-        }
+    let flags = budget_flags(&args.budget, config.batch_size)?;
+    for note in &flags.notes {
+        tell!("{note}");
     }
-    let mut write_config = !raised_rounds.is_empty();
-    config.anchoring.budgets.extend(budgets);
-    if let Some(budget) = budget {
-        if budget < config.budget {
-            return Err(format!(
-                "--budget {budget}: a resumed search's budget can only be raised (it is {})",
-                config.budget
-            )
-            .into());
-        }
-        write_config |= budget != config.budget;
-        config.budget = budget;
-    }
+    let stored = (config.budget, config.anchoring.budgets.clone());
+    let raised_rounds = raise_budgets(&mut config, &flags)?;
+    let write_config = (config.budget, &config.anchoring.budgets) != (stored.0, &stored.1);
+    let stored_budgets = stored.1;
     Ok(Setup {
         env_id,
         out: dir.to_path_buf(),
@@ -331,12 +374,12 @@ pub fn run(args: SearchArgs) -> CommandResult {
     let mut budgets_fixed = false;
     if let Some(stored) = &stored_fingerprint {
         let mut as_stored = config.clone();
-        as_stored.anchoring.budgets = stored_budgets;
+        as_stored.anchoring.budgets = stored_budgets.clone();
         if *stored != fingerprint
             && *stored == files::fingerprint_covering_budgets(&spec.qualified_id(), &as_stored, &anchor_text)?
         {
             // Started under the fingerprint that covered the round budgets: it keeps that one.
-            if !raised_rounds.is_empty() {
+            if config.anchoring.budgets != stored_budgets {
                 return Err(format!(
                     "{}: written by an earlier dsp, whose fingerprint covers anchoring.budgets, so a round's budget cannot be raised on resume (--budget N still raises the others)",
                     out.join("config.json").display()
@@ -396,7 +439,11 @@ pub fn run(args: SearchArgs) -> CommandResult {
         && last_has_own_budget
         && !raised_rounds.contains(&last_dim)
     {
-        let hint = if budgets_fixed { String::new() } else { format!("; raise that one with --budget {last_dim}=N") };
+        let hint = if budgets_fixed {
+            "; its round budgets cannot be raised (config.json from an earlier dsp)".to_string()
+        } else {
+            format!("; raise that one with --budget {last_dim}=N")
+        };
         return Err(format!(
             "--budget {}: every round is recorded, and the last one (dimension {last_dim}) has a budget of its own ({}, anchoring.budgets), so a raised budget has nothing to search{hint}",
             config.budget, config.anchoring.budgets[&last_dim]
@@ -407,7 +454,7 @@ pub fn run(args: SearchArgs) -> CommandResult {
         let hint = match (last_has_own_budget, budgets_fixed) {
             (false, _) => "; raise --budget to search further".to_string(),
             (true, false) => format!("; raise --budget {last_dim}=N to search further"),
-            (true, true) => String::new(),
+            (true, true) => "; its round budgets cannot be raised (config.json from an earlier dsp)".to_string(),
         };
         say!("the search in {} is finished (policy.json){hint}", out.display());
         return Ok(Outcome::Done);
@@ -690,4 +737,61 @@ fn load_anchor(
     };
     let anchor = MlpAnchor::from_json(&text).map_err(|e| format!("anchor {choice}: {e}"))?;
     Ok(Some((Arc::new(anchor), text)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flags(args: &[&str]) -> Result<BudgetFlags, Failure> {
+        let parsed: Vec<BudgetArg> = args.iter().map(|a| parse_budget(a).unwrap()).collect();
+        budget_flags(&parsed, 200)
+    }
+
+    fn message(result: Result<impl std::fmt::Debug, Failure>) -> String {
+        match result {
+            Err(e) => e.to_string(),
+            Ok(v) => panic!("expected a refusal, got {v:?}"),
+        }
+    }
+
+    #[test]
+    fn budget_flags_are_rounded_to_whole_batches_and_given_once() {
+        let f = flags(&["450", "2=1000", "3=390"]).unwrap();
+        assert_eq!((f.all, f.rounds.clone()), (Some(400), BTreeMap::from([(2, 1000), (3, 200)])));
+        assert_eq!(f.notes.len(), 2, "{:?}", f.notes);
+        assert!(f.notes[0].contains("--budget 450 is not a multiple of the batch size 200: it is 400"));
+        assert!(message(flags(&["2=400", "2=600"])).contains("dimension 2's budget is given twice"));
+        assert!(message(flags(&["400", "600"])).contains("given twice"));
+        assert!(parse_budget("x=400").unwrap_err().contains("\"x\" is not a dimension number"));
+        assert!(parse_budget("2=-1").unwrap_err().contains("\"-1\" is not a number of expressions"));
+    }
+
+    #[test]
+    fn a_resume_raises_budgets_and_never_lowers_one() {
+        let mut stored = SearchConfig { budget: 1000, ..SearchConfig::default() };
+        stored.anchoring.budgets.insert(3, 4000);
+        let raise = |args: &[&str]| {
+            let mut config = stored.clone();
+            raise_budgets(&mut config, &flags(args).unwrap()).map(|raised| (raised, config))
+        };
+        // A round without its own budget runs to the plain one before this resume's raise.
+        let (raised, config) = raise(&["2=1200", "1400"]).unwrap();
+        assert_eq!(raised, vec![2]);
+        assert_eq!((config.budget, config.anchoring.budgets.clone()), (1400, BTreeMap::from([(2, 1200), (3, 4000)])));
+        // What it was already is no raise, and is not written as a budget of its own.
+        let (raised, config) = raise(&["2=1000", "3=4000"]).unwrap();
+        assert!(raised.is_empty());
+        assert_eq!(config, stored);
+        assert!(
+            message(raise(&["3=2000"])).contains(
+                "--budget 3=2000: a resumed search's budgets can only be raised, and that round runs to 4000"
+            )
+        );
+        assert!(message(raise(&["2=800", "2000"])).contains("that round runs to 1000"));
+        assert!(
+            message(raise(&["800"]))
+                .contains("--budget 800: a resumed search's budget can only be raised (it is 1000)")
+        );
+    }
 }
