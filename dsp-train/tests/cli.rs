@@ -606,7 +606,7 @@ fn a_budget_that_is_not_a_whole_number_of_batches_is_rounded_down_and_said() {
     let dir = tempfile::tempdir().unwrap();
     let o = search(dir.path(), "run", &["--budget", "399"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("note: budget 399 is not a multiple of the batch size 200: each restart samples 200 expressions (1 iterations)"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("note: --budget 399 is not a multiple of the batch size 200: it is 200 expressions per restart (1 iterations)"), "{}", stderr(&o));
     let log = std::fs::read_to_string(dir.path().join("run/log.csv")).unwrap();
     assert_eq!(log.lines().count(), 1 + 2, "{log}");
 }

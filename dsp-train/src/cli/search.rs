@@ -104,11 +104,12 @@ fn parse_budget(text: &str) -> Result<BudgetArg, String> {
 fn budget_flags(args: &[BudgetArg], batch_size: usize) -> Result<BudgetFlags, Failure> {
     let mut flags = BudgetFlags::default();
     let mut round = |flag: String, budget: usize| {
-        let rounded = budget / batch_size.max(1) * batch_size.max(1);
+        // Less than one batch (or a batch size of 0) is left for validation to refuse.
+        let rounded = if budget < batch_size || batch_size == 0 { budget } else { budget / batch_size * batch_size };
         if rounded != budget {
             flags.notes.push(format!(
                 "note: {flag} is not a multiple of the batch size {batch_size}: it is {rounded} expressions per restart ({} iterations)",
-                rounded / batch_size.max(1)
+                rounded / batch_size
             ));
         }
         rounded
@@ -757,9 +758,11 @@ mod tests {
 
     #[test]
     fn budget_flags_are_rounded_to_whole_batches_and_given_once() {
-        let f = flags(&["450", "2=1000", "3=390"]).unwrap();
-        assert_eq!((f.all, f.rounds.clone()), (Some(400), BTreeMap::from([(2, 1000), (3, 200)])));
+        let f = flags(&["450", "2=1000", "3=390", "4=150"]).unwrap();
+        assert_eq!((f.all, f.rounds.clone()), (Some(400), BTreeMap::from([(2, 1000), (3, 200), (4, 150)])));
         assert_eq!(f.notes.len(), 2, "{:?}", f.notes);
+        let parsed = [parse_budget("450").unwrap()];
+        assert_eq!(budget_flags(&parsed, 0).unwrap().all, Some(450), "a batch size of 0 is validation's to refuse");
         assert!(f.notes[0].contains("--budget 450 is not a multiple of the batch size 200: it is 400"));
         assert!(message(flags(&["2=400", "2=600"])).contains("dimension 2's budget is given twice"));
         assert!(message(flags(&["400", "600"])).contains("given twice"));
