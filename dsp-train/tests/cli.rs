@@ -601,6 +601,38 @@ fn a_signal_during_constant_optimization_stops_it_and_keeps_the_expression_found
     assert!(stderr(&output).contains("continue with --resume"), "{}", stderr(&output));
 }
 
+/// A finished search whose restarts all stopped early (CartPole solved) has nothing a larger
+/// budget could find: a raise is refused and nothing is written.
+#[test]
+fn a_raised_budget_is_refused_when_every_restart_stopped_early() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("solved.json");
+    std::fs::write(
+        &config,
+        r#"{"restarts": 1, "budget": 60000, "evaluation": {"episodes": 5}, "validation": {"episodes": 5}}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let o = dsp_train(&[
+        "search",
+        "--env",
+        "CartPoleContinuous-v0",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--no-constant-optimization",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
+    assert!(log.lines().count() - 1 < 300, "the restart did not stop early: {} iterations", log.lines().count() - 1);
+    let before = std::fs::read_to_string(out.join("policy.json")).unwrap();
+    let raised = dsp_train(&["search", "--resume", out.to_str().unwrap(), "--budget", "80000"]);
+    assert!(failure(&raised).contains("every restart of the last round stopped early"), "{}", stderr(&raised));
+    assert_eq!(std::fs::read_to_string(out.join("policy.json")).unwrap(), before);
+    assert!(std::fs::read_to_string(out.join("config.json")).unwrap().contains("\"budget\": 60000"));
+}
+
 #[test]
 fn a_budget_that_is_not_a_whole_number_of_batches_is_rounded_down_and_said() {
     let dir = tempfile::tempdir().unwrap();

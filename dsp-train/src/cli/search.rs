@@ -401,6 +401,8 @@ pub fn run(args: SearchArgs) -> CommandResult {
     let n_rounds = plan.rounds.len();
     let records = if resuming { files::read_rounds(&out)? } else { Vec::new() };
     plan.after(&records).map_err(|e| format!("{}: {e}", out.join(files::ROUNDS_FILE).display()))?;
+    // Whether every restart of the last round stopped because it could not improve.
+    let mut last_stopped_early = false;
     if resuming {
         // Every checkpoint there must be this configuration's, before anything is written.
         for (k, &dim) in plan.rounds.iter().enumerate() {
@@ -416,8 +418,16 @@ pub fn run(args: SearchArgs) -> CommandResult {
                     )
                     .into());
                 }
+                last_stopped_early = k + 1 == n_rounds && states.iter().all(|s| s.stopped_early);
             }
         }
+    }
+    if resuming && records.len() == n_rounds && write_config && last_stopped_early {
+        return Err(format!(
+            "--budget: every restart of the last round stopped early, at the best reward it can reach (docs/training.md, \"Stopping a restart that cannot improve\"), so a raised budget has nothing to search ({})",
+            out.display()
+        )
+        .into());
     }
     // A raised budget searches further only in the rounds it applies to: those not yet
     // recorded, and the last one once every round is.
