@@ -1,14 +1,19 @@
 //! `dsp-train bench`: the figures that decide how long a search takes, on a fixed short
 //! workload: environment steps per second alone, steps per second with a symbolic policy
 //! computing every action through the runtime, and the search's expressions per second.
+//!
+//! The search part runs the first round of a given configuration, so that the rounds that
+//! dominate a long search, and the settings that change their cost (the stall rule, the order
+//! of the dimensions, fixed dimensions), can be measured as well as the default first round.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use crate::anchor::MlpAnchor;
 use crate::config::SearchConfig;
 use crate::env;
 use crate::rollout::{RuntimeController, run_episode};
-use crate::search::anchoring::{Plan, builtin_anchor};
+use crate::search::anchoring::Plan;
 use crate::search::rounds::Rounds;
 use crate::search::run::Silent;
 
@@ -30,9 +35,6 @@ pub enum BenchError {
     /// The encoded bytecode did not decode.
     #[error(transparent)]
     Decode(#[from] dsp_runtime::DecodeError),
-    /// The environment's shipped anchor did not load.
-    #[error(transparent)]
-    Anchor(#[from] crate::anchor::AnchorError),
     /// The environment's default configuration, or the anchoring plan over it, is invalid.
     #[error("config: {0}")]
     Config(#[from] crate::config::ConfigError),
@@ -64,6 +66,13 @@ pub struct Figures {
     /// The fraction of the sampled expressions scored for the first time (the others were cached),
     /// in [0, 1].
     pub unique_fraction: f64,
+    /// The action dimension the benched round searches (1-based; 1 for a single action).
+    pub dimension: usize,
+    /// The stall rule the round's training episodes ran under, `(window, min_return)`.
+    pub stall: Option<(usize, f64)>,
+    /// The seconds of the round's warm start, when one is configured (not counted in
+    /// `expressions_per_second`).
+    pub warm_start_seconds: Option<f64>,
 }
 
 impl std::fmt::Display for Figures {
@@ -79,12 +88,20 @@ impl std::fmt::Display for Figures {
             "  with a symbolic policy     {:>12.0} steps/s (1 thread, a = {})",
             self.policy_steps_per_second, self.policy
         )?;
+        let mut settings = String::new();
+        if let Some((window, min_return)) = self.stall {
+            settings += &format!("; stall rule: window {window}, min return {min_return}");
+        }
+        if let Some(seconds) = self.warm_start_seconds {
+            settings += &format!("; after a warm start of {seconds:.1} s");
+        }
         write!(
             f,
-            "  search                     {:>12.0} expressions/s ({} iterations of {} expressions, the default configuration otherwise; {:.0}% of samples new)",
+            "  search                     {:>12.0} expressions/s ({} iterations of {} expressions, round searching a{}{settings}; {:.0}% of samples new)",
             self.expressions_per_second,
             self.iterations,
             self.batch_size,
+            self.dimension,
             100.0 * self.unique_fraction
         )
     }
@@ -99,8 +116,13 @@ pub fn workload(registration: &env::Registration) -> (usize, usize) {
     if registration.feature.is_some() { (4, 50) } else { (25, 200) }
 }
 
-/// Runs the workload in the current rayon pool.
-pub fn run(env_id: &str) -> Result<Figures, BenchError> {
+/// Runs the workload in the current rayon pool. The search part runs the first round of
+/// `config` (its first dimension in `anchoring.order`, with its fixed dimensions, stall rule and
+/// the rest) against `anchor`, the network for the dimensions not yet symbolic: one restart of
+/// [`workload`]'s batches, constant optimization and early stopping off. The default workload
+/// is [`SearchConfig::for_env`] with the environment's shipped anchor
+/// ([`crate::search::anchoring::builtin_anchor`]).
+pub fn run(env_id: &str, config: &SearchConfig, anchor: Option<Arc<MlpAnchor>>) -> Result<Figures, BenchError> {
     let registration = env::lookup(env_id)?;
     let mut e = env::make(env_id)?;
     let spec = e.spec().clone();
@@ -145,9 +167,8 @@ pub fn run(env_id: &str) -> Result<Figures, BenchError> {
     }
     let policy_rate = steps as f64 / start.elapsed().as_secs_f64();
 
-    // The search itself: a few iterations of one restart of the default configuration; for a
-    // multi-action environment, of its first round, against the shipped anchor.
-    let mut config = SearchConfig::for_env(env_id);
+    // The search itself: a few iterations of one restart of the first round.
+    let mut config = config.clone();
     let (iterations, batch_size) = workload(&registration);
     config.restarts = 1;
     config.batch_size = batch_size;
@@ -155,14 +176,22 @@ pub fn run(env_id: &str) -> Result<Figures, BenchError> {
     config.constant_optimization.enabled = false;
     // The whole workload runs, solved or not.
     config.early_stop.enabled = false;
-    let anchor = match builtin_anchor(&spec.qualified_id()) {
-        Some(text) => Some(std::sync::Arc::new(MlpAnchor::from_json(text)?)),
-        None => None,
-    };
+    config.anchoring.budgets.clear();
+    config.validate_for(&spec, anchor.is_some())?;
     let plan = Plan::new(&spec, &config.anchoring, anchor)?;
     let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan, remote: None };
     let search = rounds.round(0, &[])?;
+    let dimension = search.dim + 1;
     let mut states = search.initial_states();
+    // A configured warm start shapes the generator the round starts from; its own cost is
+    // timed apart from the search's.
+    let warm_start_seconds = if config.warm_start.enabled {
+        let start = Instant::now();
+        search.warm_start(&mut states, &Silent)?;
+        Some(start.elapsed().as_secs_f64())
+    } else {
+        None
+    };
     let start = Instant::now();
     search.run(&mut states, &Silent);
     let seconds = start.elapsed().as_secs_f64();
@@ -178,5 +207,8 @@ pub fn run(env_id: &str) -> Result<Figures, BenchError> {
         batch_size,
         threads: rayon::current_num_threads(),
         unique_fraction: evaluated as f64 / config.budget as f64,
+        dimension,
+        stall: config.stall.as_ref().map(|s| (s.window, s.min_return)),
+        warm_start_seconds,
     })
 }

@@ -295,6 +295,9 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             "config: warm_start.enabled: a warm start imitates the anchor, but the search has none",
         ),
         (vec!["bench", "--env", "Nope-v0"], "unknown environment"),
+        (vec!["bench", "--env", "Pendulum-v0", "--config", &stall], "config: stall.window: 0: must be 1 to 1000000"),
+        (vec!["bench", "--env", "Pendulum-v0", "--config", &array], "array.json: .: a config is a JSON object"),
+        (vec!["bench", "--env", "Pendulum-v0", "--threads", "0"], "--threads 0: give at least 1"),
     ];
     for (args, message) in cases {
         let o = dsp_train(&args);
@@ -304,6 +307,20 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         assert!(e.contains(message), "{args:?}: {e}");
     }
     assert!(!d.join("out").exists(), "a failed search left an output directory");
+}
+
+/// The bench runs the first round of the configuration it is given, and says which round and
+/// under which stall rule.
+#[test]
+fn the_bench_measures_the_configured_round() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("stall.json");
+    std::fs::write(&config, r#"{"stall": {"window": 50, "min_return": -500}}"#).unwrap();
+    let o = dsp_train(&["bench", "--env", "Pendulum-v0", "--threads", "2", "--config", config.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("Pendulum-v0 on 2 thread(s)"), "{text}");
+    assert!(text.contains("round searching a1; stall rule: window 50, min return -500;"), "{text}");
 }
 
 /// A round with a budget of its own (`--budget DIM=N`, `anchoring.budgets`) runs to it; the

@@ -1,7 +1,12 @@
 //! `dsp-train bench`: a fixed short workload, its figures printed.
 
-use clap::Args;
+use std::path::{Path, PathBuf};
 
+use clap::Args;
+use dsp_train::config::{Overrides, SearchConfig};
+use dsp_train::env;
+
+use super::search::{load_anchor, thread_pool};
 use super::{CommandResult, Outcome};
 
 #[derive(Args)]
@@ -9,10 +14,50 @@ pub struct BenchArgs {
     /// Environment of the search workload.
     #[arg(long, default_value = "Pendulum-v0")]
     env: String,
+    /// JSON file with configuration values for the benched round (see docs/training.md), e.g.
+    /// the stall rule. The workload's size (batches, restarts) stays the bench's own
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Multi-action: the dimensions in search order; the bench runs the round of the first
+    #[arg(long)]
+    order: Option<String>,
+    /// Multi-action: fix a dimension, `DIM=anchor`, `DIM=zero` or `DIM=EXPR` (repeatable)
+    #[arg(long)]
+    fix: Vec<String>,
+    /// Multi-action: the anchor for the dimensions not yet symbolic: `builtin`, `none`, or a
+    /// dsp-anchor-mlp/1 file
+    #[arg(long)]
+    anchor: Option<String>,
+    /// Worker threads, at least 1 (default: one per core)
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 pub fn run(args: BenchArgs) -> CommandResult {
-    let figures = dsp_train::bench::run(&args.env)?;
+    env::lookup(&args.env)?;
+    let file = match &args.config {
+        Some(path) => Some((
+            path.display().to_string(),
+            std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?,
+        )),
+        None => None,
+    };
+    let flags = Overrides {
+        anchor: args.anchor.clone(),
+        order: args.order.clone(),
+        fix: args.fix.clone(),
+        ..Default::default()
+    };
+    let config = SearchConfig::resolve(&args.env, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
+    // An anchor file is read as `search` reads it: --anchor's relative to the working
+    // directory, a config file's relative to that file.
+    let base = match (&args.anchor, &args.config) {
+        (None, Some(config_file)) => config_file.parent().unwrap_or(Path::new("")),
+        _ => Path::new(""),
+    };
+    let spec = env::make(&args.env)?.spec().clone();
+    let anchor = load_anchor(&config.anchoring.anchor, None, &spec, base)?.map(|(anchor, _)| anchor);
+    let figures = thread_pool(args.threads)?.install(|| dsp_train::bench::run(&args.env, &config, anchor))?;
     say!("{figures}");
     Ok(Outcome::Done)
 }

@@ -186,7 +186,7 @@ impl SearchArgs {
     }
 }
 
-fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
+pub(super) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, Failure> {
     let threads = match threads {
         Some(0) => return Err("--threads 0: give at least 1, or leave it out for one thread per core".into()),
         Some(n) => n,
@@ -718,7 +718,7 @@ fn interrupted_provenance(config: &SearchConfig, train_reward: f64) -> dsp_codeg
 
 /// The anchor a config names: shipped for the environment, none, or the copy in `dir` (`given`
 /// when the user's file has not been copied there yet).
-fn load_anchor(
+pub(super) fn load_anchor(
     choice: &str,
     given: Option<&str>,
     spec: &env::EnvSpec,
