@@ -2,9 +2,11 @@
 //! workload: environment steps per second alone, steps per second with a symbolic policy
 //! computing every action through the runtime, and the search's expressions per second.
 //!
-//! The search part runs the first round of a given configuration, so that the rounds that
-//! dominate a long search, and the settings that change their cost (the stall rule, the order
-//! of the dimensions, fixed dimensions), can be measured as well as the default first round.
+//! The search part runs the first round of a given configuration, so that the settings that
+//! change a round's cost (the stall rule, the dimension searched, a warm start) can be measured
+//! as well as the default first round. A later round of a real search runs with the earlier
+//! dimensions symbolic: to measure it, fix them to their expressions (`--fix`), since with the
+//! anchor on them the round's candidates behave differently, and cost differently.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -17,7 +19,7 @@ use crate::search::anchoring::Plan;
 use crate::search::rounds::Rounds;
 use crate::search::run::Silent;
 
-/// Why the bench could not run (its workload is fixed: only the environment can be wrong).
+/// Why the bench could not run: the environment, or the configuration of the round it runs.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
     /// The environment id is unknown or needs a feature this build lacks.
@@ -35,7 +37,7 @@ pub enum BenchError {
     /// The encoded bytecode did not decode.
     #[error(transparent)]
     Decode(#[from] dsp_runtime::DecodeError),
-    /// The environment's default configuration, or the anchoring plan over it, is invalid.
+    /// The configuration, or the anchoring plan over it, is invalid.
     #[error("config: {0}")]
     Config(#[from] crate::config::ConfigError),
     /// The search workload could not be set up.
@@ -66,8 +68,9 @@ pub struct Figures {
     /// The fraction of the sampled expressions scored for the first time (the others were cached),
     /// in [0, 1].
     pub unique_fraction: f64,
-    /// The action dimension the benched round searches (1-based; 1 for a single action).
-    pub dimension: usize,
+    /// The round benched: the dimension it searches and the sources of the others, e.g.
+    /// `a3 searched, with a1 = anchor; a2 = s4` (`a1 searched` for a single action).
+    pub round: String,
     /// The stall rule the round's training episodes ran under, `(window, min_return)`.
     pub stall: Option<(usize, f64)>,
     /// The seconds of the round's warm start, when one is configured (not counted in
@@ -88,22 +91,22 @@ impl std::fmt::Display for Figures {
             "  with a symbolic policy     {:>12.0} steps/s (1 thread, a = {})",
             self.policy_steps_per_second, self.policy
         )?;
-        let mut settings = String::new();
-        if let Some((window, min_return)) = self.stall {
-            settings += &format!("; stall rule: window {window}, min return {min_return}");
-        }
-        if let Some(seconds) = self.warm_start_seconds {
-            settings += &format!("; after a warm start of {seconds:.1} s");
-        }
-        write!(
+        writeln!(
             f,
-            "  search                     {:>12.0} expressions/s ({} iterations of {} expressions, round searching a{}{settings}; {:.0}% of samples new)",
+            "  search                     {:>12.0} expressions/s ({} iterations of {} expressions; {:.0}% of samples new)",
             self.expressions_per_second,
             self.iterations,
             self.batch_size,
-            self.dimension,
             100.0 * self.unique_fraction
-        )
+        )?;
+        write!(f, "  round                      {}", self.round)?;
+        if let Some((window, min_return)) = self.stall {
+            write!(f, "; stall rule: window {window}, min return {min_return}")?;
+        }
+        if let Some(seconds) = self.warm_start_seconds {
+            write!(f, "; after a warm start of {seconds:.1} s")?;
+        }
+        Ok(())
     }
 }
 
@@ -116,16 +119,43 @@ pub fn workload(registration: &env::Registration) -> (usize, usize) {
     if registration.feature.is_some() { (4, 50) } else { (25, 200) }
 }
 
-/// Runs the workload in the current rayon pool. The search part runs the first round of
-/// `config` (its first dimension in `anchoring.order`, with its fixed dimensions, stall rule and
-/// the rest) against `anchor`, the network for the dimensions not yet symbolic: one restart of
-/// [`workload`]'s batches, constant optimization and early stopping off. The default workload
-/// is [`SearchConfig::for_env`] with the environment's shipped anchor
+/// Runs the workload in the current rayon pool (the steps-per-second figures on one thread).
+/// The search part runs the first round of `config` (the first dimension of
+/// `anchoring.order`, or the first not fixed), with its fixed dimensions, stall rule, warm start
+/// and the rest, against `anchor`, the network for the dimensions not yet symbolic. The
+/// workload's size is the bench's own: one restart of [`workload`]'s batches, no round budgets,
+/// no constant optimization, no early stop. `dsp-train bench` without flags passes
+/// [`SearchConfig::for_env`] and the environment's shipped anchor
 /// ([`crate::search::anchoring::builtin_anchor`]).
 pub fn run(env_id: &str, config: &SearchConfig, anchor: Option<Arc<MlpAnchor>>) -> Result<Figures, BenchError> {
     let registration = env::lookup(env_id)?;
     let mut e = env::make(env_id)?;
     let spec = e.spec().clone();
+
+    // The round, checked before anything is measured: as given (as a search would check it),
+    // then at the bench's size.
+    config.validate_for(&spec, anchor.is_some())?;
+    let mut config = config.clone();
+    let (iterations, batch_size) = workload(&registration);
+    // The warm start's regression keeps its number of gradient steps at the smaller batch.
+    config.warm_start.budget = config.warm_start.budget / config.batch_size * batch_size;
+    config.restarts = 1;
+    config.batch_size = batch_size;
+    config.budget = iterations * batch_size;
+    config.constant_optimization.enabled = false;
+    // The whole workload runs, solved or not.
+    config.early_stop.enabled = false;
+    config.anchoring.budgets.clear();
+    config.validate_for(&spec, anchor.is_some())?;
+    let plan = Plan::new(&spec, &config.anchoring, anchor)?;
+    let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan, remote: None };
+    let search = rounds.round(0, &[])?;
+    let others = search.frame.describe_except(Some(search.dim));
+    let round = if others.is_empty() {
+        format!("a{} searched", search.dim + 1)
+    } else {
+        format!("a{} searched, with {others}", search.dim + 1)
+    };
 
     // The environment alone.
     let mut obs = vec![0.0; spec.observation_size];
@@ -168,20 +198,6 @@ pub fn run(env_id: &str, config: &SearchConfig, anchor: Option<Arc<MlpAnchor>>) 
     let policy_rate = steps as f64 / start.elapsed().as_secs_f64();
 
     // The search itself: a few iterations of one restart of the first round.
-    let mut config = config.clone();
-    let (iterations, batch_size) = workload(&registration);
-    config.restarts = 1;
-    config.batch_size = batch_size;
-    config.budget = iterations * batch_size;
-    config.constant_optimization.enabled = false;
-    // The whole workload runs, solved or not.
-    config.early_stop.enabled = false;
-    config.anchoring.budgets.clear();
-    config.validate_for(&spec, anchor.is_some())?;
-    let plan = Plan::new(&spec, &config.anchoring, anchor)?;
-    let rounds = Rounds { registration, spec: spec.clone(), config: config.clone(), plan, remote: None };
-    let search = rounds.round(0, &[])?;
-    let dimension = search.dim + 1;
     let mut states = search.initial_states();
     // A configured warm start shapes the generator the round starts from; its own cost is
     // timed apart from the search's.
@@ -207,7 +223,7 @@ pub fn run(env_id: &str, config: &SearchConfig, anchor: Option<Arc<MlpAnchor>>) 
         batch_size,
         threads: rayon::current_num_threads(),
         unique_fraction: evaluated as f64 / config.budget as f64,
-        dimension,
+        round,
         stall: config.stall.as_ref().map(|s| (s.window, s.min_return)),
         warm_start_seconds,
     })

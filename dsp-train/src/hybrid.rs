@@ -56,9 +56,15 @@ impl Hybrid {
 
     /// A readable summary: `a1 = 10*s3 + s4; a2 = anchor`.
     pub fn describe(&self) -> String {
+        self.describe_except(None)
+    }
+
+    /// [`Hybrid::describe`] without dimension `skip` (from 0), e.g. the one a round searches.
+    pub fn describe_except(&self, skip: Option<usize>) -> String {
         self.sources
             .iter()
             .enumerate()
+            .filter(|&(i, _)| Some(i) != skip)
             .map(|(i, s)| match s {
                 Source::Expr(e) => format!("a{} = {}", i + 1, dsp_codegen::infix::print(e)),
                 Source::Anchor => format!("a{} = anchor", i + 1),

@@ -31,7 +31,8 @@ enum Command {
     Rollout(cli::eval::RolloutArgs),
     /// List the environments with their sizes and bounds.
     Envs,
-    /// Expressions per second and environment steps per second on a fixed short workload.
+    /// Expressions per second and environment steps per second on a fixed short workload: the
+    /// first round of the default configuration, or of the one given.
     Bench(cli::bench::BenchArgs),
     /// Local stability of the closed loop at the equilibrium: eigenvalues with and without the
     /// policy, and a phase portrait.

@@ -298,6 +298,10 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         (vec!["bench", "--env", "Pendulum-v0", "--config", &stall], "config: stall.window: 0: must be 1 to 1000000"),
         (vec!["bench", "--env", "Pendulum-v0", "--config", &array], "array.json: .: a config is a JSON object"),
         (vec!["bench", "--env", "Pendulum-v0", "--threads", "0"], "--threads 0: give at least 1"),
+        (
+            vec!["bench", "--env", "Pendulum-v0", "--order", "2"],
+            "config: anchoring.order: dimension 2: Pendulum-v0 has dimensions 1 to 1",
+        ),
     ];
     for (args, message) in cases {
         let o = dsp_train(&args);
@@ -316,11 +320,27 @@ fn the_bench_measures_the_configured_round() {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("stall.json");
     std::fs::write(&config, r#"{"stall": {"window": 50, "min_return": -500}}"#).unwrap();
-    let o = dsp_train(&["bench", "--env", "Pendulum-v0", "--threads", "2", "--config", config.to_str().unwrap()]);
+    let o = dsp_train(&["bench", "--env", "Pendulum-v0", "--threads", "1", "--config", config.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = stdout(&o);
-    assert!(text.contains("Pendulum-v0 on 2 thread(s)"), "{text}");
-    assert!(text.contains("round searching a1; stall rule: window 50, min return -500;"), "{text}");
+    assert!(text.contains("Pendulum-v0 on 1 thread(s)"), "{text}");
+    assert!(
+        text.contains("round                      a1 searched; stall rule: window 50, min return -500\n"),
+        "{text}"
+    );
+}
+
+/// The bench of a multi-action environment runs the round `--order` and `--fix` make first.
+#[cfg(feature = "box2d")]
+#[test]
+fn the_bench_runs_the_round_of_the_first_dimension_in_the_order() {
+    let o = dsp_train(&["bench", "--env", "LunarLanderContinuous-v2", "--order", "2", "--fix", "1=-s4"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("round                      a2 searched, with a1 = -s4\n"), "{text}");
+    let o = dsp_train(&["bench", "--env", "LunarLanderContinuous-v2", "--order", "2,1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("a2 searched, with a1 = anchor\n"), "{}", stdout(&o));
 }
 
 /// A round with a budget of its own (`--budget DIM=N`, `anchoring.budgets`) runs to it; the

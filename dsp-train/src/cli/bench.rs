@@ -15,21 +15,25 @@ pub struct BenchArgs {
     #[arg(long, default_value = "Pendulum-v0")]
     env: String,
     /// JSON file with configuration values for the benched round (see docs/training.md), e.g.
-    /// the stall rule. The workload's size (batches, restarts) stays the bench's own
+    /// the stall rule. The workload's size is the bench's own: its restarts, budget and batch
+    /// size replace the file's; constant optimization and early stopping are off.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Multi-action: the dimensions in search order; the bench runs the round of the first
+    /// Multi-action: the dimensions in search order, every one not fixed; the bench runs the
+    /// round of the first, e.g. `3,1,2`.
     #[arg(long)]
     order: Option<String>,
-    /// Multi-action: fix a dimension, `DIM=anchor`, `DIM=zero` or `DIM=EXPR` (repeatable)
-    #[arg(long)]
+    /// Multi-action: fix a dimension, `DIM=anchor`, `DIM=zero` or `DIM=EXPR` (repeatable): to
+    /// bench a later round of a search, fix the dimensions found before it.
+    #[arg(long, allow_hyphen_values = true)]
     fix: Vec<String>,
-    /// Multi-action: the anchor for the dimensions not yet symbolic: `builtin`, `none`, or a
-    /// dsp-anchor-mlp/1 file
+    /// Multi-action: the anchor for the dimensions not yet symbolic: `builtin` (the shipped
+    /// one), `none` (zeros), or a dsp-anchor-mlp/1 file.
     #[arg(long)]
     anchor: Option<String>,
-    /// Worker threads, at least 1 (default: one per core)
-    #[arg(long)]
+    /// Worker threads of the search part, at least 1 (default: one per core); the steps per
+    /// second are measured on one.
+    #[arg(long, allow_negative_numbers = true)]
     threads: Option<usize>,
 }
 
