@@ -93,7 +93,7 @@ impl std::fmt::Display for Figures {
         )?;
         writeln!(
             f,
-            "  search                     {:>12.0} expressions/s ({} iterations of {} expressions; {:.0}% of samples new)",
+            "  search                     {:>12.1} expressions/s ({} iterations of {} expressions; {:.0}% of samples new)",
             self.expressions_per_second,
             self.iterations,
             self.batch_size,
