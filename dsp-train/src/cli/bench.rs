@@ -6,7 +6,7 @@ use clap::Args;
 use dsp_train::config::{Overrides, SearchConfig};
 use dsp_train::env;
 
-use super::search::{load_anchor, thread_pool};
+use super::search::{load_anchor, read_anchor_file, read_config_file, thread_pool};
 use super::{CommandResult, Outcome};
 
 #[derive(Args)]
@@ -39,13 +39,7 @@ pub struct BenchArgs {
 
 pub fn run(args: BenchArgs) -> CommandResult {
     env::lookup(&args.env)?;
-    let file = match &args.config {
-        Some(path) => Some((
-            path.display().to_string(),
-            std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?,
-        )),
-        None => None,
-    };
+    let file = read_config_file(args.config.as_deref())?;
     let flags = Overrides {
         anchor: args.anchor.clone(),
         order: args.order.clone(),
@@ -53,14 +47,11 @@ pub fn run(args: BenchArgs) -> CommandResult {
         ..Default::default()
     };
     let config = SearchConfig::resolve(&args.env, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &flags)?;
-    // An anchor file is read as `search` reads it: --anchor's relative to the working
-    // directory, a config file's relative to that file.
-    let base = match (&args.anchor, &args.config) {
-        (None, Some(config_file)) => config_file.parent().unwrap_or(Path::new("")),
-        _ => Path::new(""),
-    };
+    // A user's anchor file is read where `search` reads it, and used in place.
+    let given = read_anchor_file(&config.anchoring.anchor, args.anchor.is_some(), args.config.as_deref())?;
     let spec = env::make(&args.env)?.spec().clone();
-    let anchor = load_anchor(&config.anchoring.anchor, None, &spec, base)?.map(|(anchor, _)| anchor);
+    let anchor =
+        load_anchor(&config.anchoring.anchor, given.as_deref(), &spec, Path::new(""))?.map(|(anchor, _)| anchor);
     let figures = thread_pool(args.threads)?.install(|| dsp_train::bench::run(&args.env, &config, anchor))?;
     say!("{figures}");
     Ok(Outcome::Done)

@@ -220,13 +220,7 @@ struct Setup {
 fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
     let env_id = args.env.clone().unwrap_or_default();
     env::lookup(&env_id)?;
-    let file = match &args.config {
-        Some(path) => Some((
-            path.display().to_string(),
-            std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?,
-        )),
-        None => None,
-    };
+    let file = read_config_file(args.config.as_deref())?;
     // The batch size the budgets are rounded to is the config file's, if it sets one.
     let batch_size =
         SearchConfig::resolve(&env_id, file.as_ref().map(|(n, t)| (n.as_str(), t.as_str())), &Overrides::default())?
@@ -250,19 +244,8 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
     // An anchor file, from --anchor (relative to the working directory) or named by the config
     // file (relative to it), is copied into the run directory, so that a resume finds the same
     // network there.
-    let mut anchor_file = None;
-    if !matches!(config.anchoring.anchor.as_str(), "builtin" | "none") {
-        let (origin, base) = match (&args.anchor, &args.config) {
-            (Some(_), _) => ("--anchor", Path::new("")),
-            (None, config_file) => {
-                ("anchoring.anchor", config_file.as_deref().and_then(Path::parent).unwrap_or(Path::new("")))
-            }
-        };
-        let path = base.join(&config.anchoring.anchor);
-        let fail = |e: &dyn std::fmt::Display| format!("{origin} {}: {e}", path.display());
-        let text = std::fs::read_to_string(&path).map_err(|e| fail(&e))?;
-        MlpAnchor::from_json(&text).map_err(|e| fail(&e))?;
-        anchor_file = Some(text);
+    let anchor_file = read_anchor_file(&config.anchoring.anchor, args.anchor.is_some(), args.config.as_deref())?;
+    if anchor_file.is_some() {
         config.anchoring.anchor = files::ANCHOR_FILE.to_string();
     }
     let out = args.out.clone().unwrap_or_default();
@@ -286,6 +269,36 @@ fn new_search(args: &SearchArgs) -> Result<Setup, Failure> {
         stored_budgets: BTreeMap::new(),
         raised_rounds: Vec::new(),
     })
+}
+
+/// The `--config` file's name (for messages) and text.
+pub(super) fn read_config_file(path: Option<&Path>) -> Result<Option<(String, String)>, Failure> {
+    let Some(path) = path else { return Ok(None) };
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(Some((path.display().to_string(), text)))
+}
+
+/// The text of the user's anchor file that `anchor` (a resolved `anchoring.anchor`) names, checked;
+/// `None` for `builtin` and `none`. It is read from `--anchor` (`from_flag`) relative to the
+/// working directory, or from the config file relative to that file, and an error names which.
+pub(super) fn read_anchor_file(
+    anchor: &str,
+    from_flag: bool,
+    config_file: Option<&Path>,
+) -> Result<Option<String>, Failure> {
+    if matches!(anchor, "builtin" | "none") {
+        return Ok(None);
+    }
+    let (origin, base) = if from_flag {
+        ("--anchor", Path::new(""))
+    } else {
+        ("anchoring.anchor", config_file.and_then(Path::parent).unwrap_or(Path::new("")))
+    };
+    let path = base.join(anchor);
+    let fail = |e: &dyn std::fmt::Display| format!("{origin} {}: {e}", path.display());
+    let text = std::fs::read_to_string(&path).map_err(|e| fail(&e))?;
+    MlpAnchor::from_json(&text).map_err(|e| fail(&e))?;
+    Ok(Some(text))
 }
 
 /// A resumed search: the directory's configuration, which no flag may change but a budget's raise.
