@@ -40,6 +40,9 @@ enum Command {
     /// A search's complexity front: the best expression at each complexity, on validation
     /// episodes; `--pick K -o FILE` writes one as a policy.json.
     Front(cli::front::FrontArgs),
+    /// Fit a policy's constants again, with a budget of its own: CMA-ES from the constants it
+    /// has, the result kept only if it does better on the fitting and validation episodes.
+    Refit(cli::refit::RefitArgs),
 }
 
 /// `search`, on every rank under MPI: rank 0 searches, the others score for it.
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => cli::bench::run(a),
         Command::Stability(a) => cli::stability::run(a),
         Command::Front(a) => cli::front::run(a),
+        Command::Refit(a) => cli::refit::run(a),
     };
     match result {
         Ok(cli::Outcome::Done) => ExitCode::SUCCESS,

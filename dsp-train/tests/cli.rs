@@ -302,6 +302,18 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             vec!["bench", "--env", "Pendulum-v0", "--order", "2"],
             "config: anchoring.order: dimension 2: Pendulum-v0 has dimensions 1 to 1",
         ),
+        (
+            vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", &out, "--config", &bad_value],
+            "dsp-train: config: epsilon: 2: must be in (0, 1]",
+        ),
+        (
+            vec!["refit", &cartpole, "--env", "Pendulum-v0", "-o", &out],
+            "the policy reads 4 inputs and writes 1 actions; Pendulum-v0 has 3 observations and 1 actions",
+        ),
+        (
+            vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", &out, "--evaluations", "0"],
+            "config: constant_optimization: episodes and evaluations must be at least 1",
+        ),
     ];
     for (args, message) in cases {
         let o = dsp_train(&args);
@@ -936,4 +948,56 @@ fn the_selection_rule_picks_from_the_front() {
     assert!(stderr(&bad).contains("simplest-within=PCT"), "{}", stderr(&bad));
     let changed = dsp_train(&["search", "--resume", run.to_str().unwrap(), "--select", "best"]);
     assert!(!changed.status.success() && stderr(&changed).contains("keeps its configuration"), "{}", stderr(&changed));
+}
+
+/// A refit starts from the policy's constants, keeps a fit only if it does better on the
+/// fitting and validation episodes, records each refit in the provenance, and does not depend
+/// on the thread count.
+#[test]
+fn a_refit_improves_a_weak_gain_and_records_itself() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let config = d.join("small.json");
+    std::fs::write(&config, r#"{"evaluation": {"episodes": 20}, "validation": {"episodes": 20}}"#).unwrap();
+    let refit = |input: &[&str], output: &Path, threads: &str| {
+        let mut args = vec!["refit"];
+        args.extend_from_slice(input);
+        let (config, output) = (config.to_str().unwrap(), output.to_str().unwrap());
+        args.extend_from_slice(&["-o", output, "--config", config, "--evaluations", "60", "--episodes", "5"]);
+        args.extend_from_slice(&["--threads", threads]);
+        let out = dsp_train(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let text = std::fs::read_to_string(output).unwrap();
+        (out, dsp_codegen::PolicyFile::from_json(&text).unwrap(), text)
+    };
+    // A damping gain far too weak to keep the pendulum up.
+    let weak = ["--env", "Pendulum-v0", "--expr", "-0.1*s3 - s2"];
+    let first = d.join("first.json");
+    let (out, policy, text) = refit(&weak, &first, "1");
+    assert!(stdout(&out).contains("kept the fitted constants"), "{}", stdout(&out));
+    assert_ne!(policy.formulas(), ["-0.1*s3 - s2"]);
+    let provenance = policy.provenance.as_ref().unwrap();
+    let refits = provenance.extra["refits"].as_array().unwrap();
+    assert_eq!(refits.len(), 1);
+    let record = &refits[0];
+    assert_eq!(record["improved"], true);
+    assert_eq!(record["expressions_before"][0], "-0.1*s3 - s2");
+    for (before, after) in [("train_reward_before", "train_reward_after"), ("validation_before", "validation_after")] {
+        assert!(record[after].as_f64().unwrap() > record[before].as_f64().unwrap(), "{record}");
+    }
+    let heldout = provenance.heldout.as_ref().unwrap();
+    assert_eq!(heldout.episodes, 20);
+    assert!(heldout.mean > provenance.heldout_before_constant_optimization.as_ref().unwrap().mean);
+    // The same bits with two threads.
+    let (_, _, again) = refit(&weak, &d.join("again.json"), "2");
+    assert_eq!(
+        without_times(serde_json::from_str(&text).unwrap()),
+        without_times(serde_json::from_str(&again).unwrap())
+    );
+    // A second refit starts from the first's constants and appends its record.
+    let (_, second, _) = refit(&[first.to_str().unwrap()], &d.join("second.json"), "2");
+    let refits = second.provenance.as_ref().unwrap().extra["refits"].as_array().unwrap().clone();
+    assert_eq!(refits.len(), 2);
+    assert_eq!(refits[1]["expressions_before"], serde_json::json!(policy.formulas()));
+    assert!(refits[1]["validation_after"].as_f64().unwrap() >= refits[1]["validation_before"].as_f64().unwrap());
 }

@@ -26,6 +26,7 @@ pub mod front;
 #[cfg(feature = "mpi")]
 pub mod mpi;
 pub mod progress;
+pub mod refit;
 pub mod search;
 pub mod signals;
 pub mod stability;

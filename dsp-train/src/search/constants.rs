@@ -119,6 +119,22 @@ pub struct Optimized {
     pub improved: bool,
 }
 
+/// `policy` with the fitted expressions `exprs` as its actions. The fit's sum form writes `add`,
+/// `sub` and `mul`, which the library the expressions were searched in may lack: those ops are
+/// added to the policy's `library`, or the policy.json would not read back.
+pub fn with_fitted(policy: &PolicyFile, exprs: &[Expr]) -> PolicyFile {
+    let mut fitted = policy.clone();
+    fitted.actions = exprs.to_vec();
+    for e in exprs {
+        for op in e.ops() {
+            if !fitted.library.iter().any(|name| name == op.name()) {
+                fitted.library.push(op.name().to_string());
+            }
+        }
+    }
+    fitted
+}
+
 /// The mean return of `policy` over episodes from `seeds` (f64, with `remote`'s processes
 /// too), or -inf if it cannot run.
 pub fn mean_return_on(
@@ -233,6 +249,17 @@ mod tests {
         // Constants inside a term are parameters too.
         let inner = SumForm::of(&expr("sin(2*s1) - s2"));
         assert_eq!(inner.initial(), [1.0, -1.0, 0.0, 2.0]);
+    }
+
+    #[test]
+    fn a_fit_adds_the_ops_of_its_sum_form_to_the_library() {
+        // Searched in a library without `add`: the fitted `c1*t1 + c0` uses it.
+        let mut found = PolicyFile::new(None, 4, vec![(-1.0, 1.0)], vec![expr("s1 - s2")]).unwrap();
+        found.library = vec!["sub".into(), "mul".into(), "sin".into()];
+        let form = SumForm::of(&found.actions[0]);
+        let fitted = with_fitted(&found, &[form.build(&[2.0, -1.0, 0.5], 4).unwrap()]);
+        assert_eq!(fitted.library, ["sub", "mul", "sin", "add"]);
+        PolicyFile::from_json(&fitted.to_json()).unwrap();
     }
 
     #[test]

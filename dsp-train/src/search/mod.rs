@@ -11,6 +11,7 @@ pub mod front;
 pub mod generator;
 pub mod library;
 pub mod prior;
+pub mod refit;
 pub mod reward;
 pub mod rounds;
 pub mod run;
@@ -500,10 +501,10 @@ impl Search {
         let found = self.policy(&best.tokens).ok_or(SearchError::NotSymbolic)?;
         // The fit reported: the winner's, or the chosen finalist's when none won.
         let fit = winner.map(|k| &fits[k].1).or_else(|| fits.first().map(|(_, f)| f));
-        let mut policy = found.clone();
-        if let Some(k) = winner {
-            policy.actions = fits[k].1.optimized.exprs.clone();
-        }
+        let mut policy = match winner {
+            Some(k) => constants::with_fitted(&found, &fits[k].1.optimized.exprs),
+            None => found.clone(),
+        };
         let heldout = |p: &PolicyFile| {
             let (first, n) = (c.evaluation.first_seed, c.evaluation.episodes);
             evaluate_hybrid(&Hybrid::of_policy(p), &self.registration, first, n, self.remote())
