@@ -411,6 +411,11 @@ impl SearchConfig {
             c.budget = 10_000;
             c.constant_optimization.episodes = 20;
             c.constant_optimization.evaluations = 400;
+            // 50 gradient steps per restart at this budget: at four times the reference's
+            // learning rate the generator leaves its prior, and the first rounds of both
+            // environments did better on every seed of 3, held-out and at equal search time
+            // (docs/training.md, "Batch size and learning rate for a short budget").
+            c.learning_rate = 0.004;
         }
         // Validation episodes per finalist, chosen so that validating a round's finalists
         // (up to 20 per restart and the front) takes a few percent of the round's time at
