@@ -386,14 +386,30 @@ impl fmt::Display for EnvError {
 
 impl std::error::Error for EnvError {}
 
+/// An id's reference qualifier, if it has one, and the environment's name:
+/// `gymnasium-1:MountainCarContinuous-v0` is `(Some("gymnasium-1"), "MountainCarContinuous-v0")`,
+/// `Pendulum-v0` is `(None, "Pendulum-v0")`. Whether the qualifier is known is [`lookup`]'s
+/// business.
+///
+/// ```
+/// assert_eq!(dsp_envs::split_id("gym-0.15.4:Pendulum-v0"), (Some("gym-0.15.4"), "Pendulum-v0"));
+/// assert_eq!(dsp_envs::split_id("Pendulum-v0"), (None, "Pendulum-v0"));
+/// ```
+pub fn split_id(id: &str) -> (Option<&str>, &str) {
+    match id.split_once(':') {
+        Some((qualifier, name)) => (Some(qualifier), name),
+        None => (None, id),
+    }
+}
+
 /// Finds an environment by id: `Pendulum-v0`, or qualified, `gymnasium-1:MountainCarContinuous-v0`.
 pub fn lookup(id: &str) -> Result<Registration, EnvError> {
-    let (reference, name) = match id.split_once(':') {
-        Some((q, name)) => match [Reference::Gym0154, Reference::Gymnasium1].into_iter().find(|r| r.name() == q) {
+    let (reference, name) = match split_id(id) {
+        (Some(q), name) => match [Reference::Gym0154, Reference::Gymnasium1].into_iter().find(|r| r.name() == q) {
             Some(r) => (r, name),
             None => return Err(unknown(id)),
         },
-        None => (default_reference(id), id),
+        (None, _) => (default_reference(id), id),
     };
     registry().into_iter().find(|r| r.id == name && r.reference == Some(reference)).ok_or_else(|| unknown(id))
 }

@@ -380,7 +380,7 @@ impl SearchConfig {
     /// The defaults for `env_id`: the paper's per-environment values where it has them.
     pub fn for_env(env_id: &str) -> SearchConfig {
         // A qualified id (`gym-0.15.4:Pendulum-v0`) gets its environment's defaults too.
-        let env_id = env_id.split_once(':').map_or(env_id, |(_, name)| name);
+        let (_, env_id) = crate::env::split_id(env_id);
         let mut c = SearchConfig::default();
         if env_id.contains("LunarLander") {
             c.entropy_weight = 0.02;
