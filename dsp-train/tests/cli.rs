@@ -1001,3 +1001,25 @@ fn a_refit_improves_a_weak_gain_and_records_itself() {
     assert_eq!(refits[1]["expressions_before"], serde_json::json!(policy.formulas()));
     assert!(refits[1]["validation_after"].as_f64().unwrap() >= refits[1]["validation_before"].as_f64().unwrap());
 }
+
+/// A refit of the expression a search found, under the search's configuration, is the search's
+/// own last step: the same constants, bit for bit.
+#[test]
+fn a_refit_of_the_found_expression_repeats_the_searchs_fit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = search(dir.path(), "run", &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = std::fs::read_to_string(dir.path().join("run/policy.json")).unwrap();
+    let searched = dsp_codegen::PolicyFile::from_json(&text).unwrap();
+    let provenance = searched.provenance.as_ref().unwrap();
+    let found = provenance.extra["expressions_found"][0].as_str().unwrap().to_string();
+    let config = tiny_config(dir.path());
+    let refit = dir.path().join("refit.json");
+    let args = ["refit", "--env", "Pendulum-v0", "--expr", &found, "--seed", "3", "--config", config.to_str().unwrap()];
+    let out = dsp_train(&[&args[..], &["-o", refit.to_str().unwrap()]].concat());
+    assert!(out.status.success(), "{}", stderr(&out));
+    let refitted = dsp_codegen::PolicyFile::from_json(&std::fs::read_to_string(&refit).unwrap()).unwrap();
+    assert_eq!(refitted.actions, searched.actions, "{found}");
+    let record = &refitted.provenance.as_ref().unwrap().extra["refits"][0];
+    assert_eq!(record["train_reward_after"], provenance.extra["constant_optimization"]["train_reward_after"]);
+}

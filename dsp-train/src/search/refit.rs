@@ -87,6 +87,8 @@ pub fn refit(
         "evaluations": fit.optimized.evaluations,
         "train_reward_before": fit.optimized.before,
         "train_reward_after": fit.optimized.after,
+        "validation_episodes": c.validation.episodes,
+        "validation_first_seed": c.validation.first_seed,
         "validation_before": validation_before,
         "validation_after": fit.validation.1,
         "improved": improved,
