@@ -224,7 +224,8 @@ pub fn run(env_id: &str, config: &SearchConfig, anchor: Option<Arc<MlpAnchor>>) 
         threads: rayon::current_num_threads(),
         unique_fraction: evaluated as f64 / config.budget as f64,
         round,
-        stall: config.stall.as_ref().map(|s| (s.window, s.min_return)),
+        // The round's own: a stall rule may leave this dimension out.
+        stall: search.config.stall.as_ref().map(|s| (s.window, s.min_return)),
         warm_start_seconds,
     })
 }

@@ -120,6 +120,20 @@ pub struct Stall {
     pub window: usize,
     /// The most that return may be for the episode to end; finite.
     pub min_return: f64,
+    /// Multi-action: the dimensions (from 1) whose rounds end stalled episodes; absent, every
+    /// round's. Where most candidates stand still, a cut return near 0 beats a fall and
+    /// misleads the search (docs/training.md, "Stalled episodes"); where progress is the
+    /// rare case, the first round's, it pays. Not written when absent, so that the
+    /// fingerprints of searches started without it stay as they were.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dims: Option<Vec<usize>>,
+}
+
+impl Stall {
+    /// Whether the round that searches dimension `dim` (from 1) ends stalled episodes.
+    pub fn applies_to(&self, dim: usize) -> bool {
+        self.dims.as_ref().is_none_or(|dims| dims.contains(&dim))
+    }
 }
 
 /// Priority queue training, as the reference code's `PQTPolicyOptimizer` and `train.py` do it:
@@ -576,6 +590,9 @@ impl SearchConfig {
             if !stall.min_return.is_finite() {
                 return Err(bad("stall.min_return", "must be a finite number"));
             }
+            if stall.dims.as_ref().is_some_and(Vec::is_empty) {
+                return Err(bad("stall.dims", "names no dimension: leave stall out to end no episode early"));
+            }
         }
         if let Some(q) = &self.pqt {
             if q.k == 0 || q.k > LIMITS.hall_of_fame {
@@ -666,6 +683,12 @@ impl SearchConfig {
             }
         }
         let order = self.anchoring.resolve(spec, has_anchor)?;
+        if let Some(dims) = self.stall.as_ref().and_then(|s| s.dims.as_ref()) {
+            let n = spec.action_size();
+            if let Some(dim) = unsearched(dims.iter().copied(), &order.rounds, n) {
+                return Err(bad("stall.dims", unsearched_reason(dim, n, spec)));
+            }
+        }
         // A warm start imitates the anchor in the searched dimension; without one (a
         // single-action environment, `anchor: none`) there is nothing to imitate.
         if self.warm_start.enabled && (!has_anchor || order.rounds.is_empty()) {
@@ -796,6 +819,22 @@ fn bad_anchoring(path: &str, message: impl Into<String>) -> ConfigError {
     bad(&format!("anchoring.{path}"), message)
 }
 
+/// The first of `dims` (from 1) that no round searches (`rounds`: the searched dimensions,
+/// from 0, of `n`), if any: keys of settings per round must name a round.
+fn unsearched(mut dims: impl Iterator<Item = usize>, rounds: &[usize], n: usize) -> Option<usize> {
+    dims.find(|&d| d == 0 || d > n || !rounds.contains(&(d - 1)))
+}
+
+/// Why [`unsearched`] refused `dim`.
+fn unsearched_reason(dim: usize, n: usize, spec: &EnvSpec) -> String {
+    let why = if dim == 0 || dim > n {
+        format!("{} has dimensions 1 to {n}", spec.qualified_id())
+    } else {
+        "it is fixed, so it is not searched".to_string()
+    };
+    format!("dimension {dim}: {why}")
+}
+
 impl AnchoringConfig {
     /// The rounds and fixed dimensions for `spec`, checked: dimensions in range, each searched
     /// once or fixed, fixed expressions valid, `anchor` only where the search has one.
@@ -859,13 +898,8 @@ impl AnchoringConfig {
         if rounds.is_empty() {
             return Err(bad_anchoring("fixed", "every dimension is fixed: there is nothing to search"));
         }
-        if let Some(&dim) = config.budgets.keys().find(|&&d| d == 0 || d > n || !rounds.contains(&(d - 1))) {
-            let why = if dim == 0 || dim > n {
-                format!("{} has dimensions 1 to {n}", spec.qualified_id())
-            } else {
-                "it is fixed, so it is not searched".to_string()
-            };
-            return Err(bad_anchoring("budgets", format!("dimension {dim}: {why}")));
+        if let Some(dim) = unsearched(config.budgets.keys().copied(), &rounds, n) {
+            return Err(bad_anchoring("budgets", unsearched_reason(dim, n, spec)));
         }
         Ok(RoundOrder { rounds, fixed: sources })
     }

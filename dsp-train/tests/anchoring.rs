@@ -396,3 +396,54 @@ fn a_dimension_with_a_budget_of_its_own_runs_that_many_iterations() {
     let e = config.validate_for(&spec, true).unwrap_err();
     assert_eq!(e.message, "dimension 1: it is fixed, so it is not searched");
 }
+
+/// `stall.dims` ends stalled episodes in the rounds of the dimensions it names only, and names
+/// only dimensions that a round searches.
+#[test]
+fn a_stall_rule_for_some_dimensions_applies_in_their_rounds_only() {
+    let mut config = config();
+    config.anchoring.anchor = "file".into();
+    config.anchoring.order = vec![2, 1];
+    config.stall = Some(dsp_train::config::Stall { window: 2, min_return: -1.0, dims: Some(vec![2]) });
+    let spec = Toy::new().spec.clone();
+    config.validate_for(&spec, true).unwrap();
+    let plan = Plan::new(&spec, &config.anchoring, Some(anchor())).unwrap();
+    let rounds =
+        Rounds { registration: registration(), spec: spec.clone(), config: config.clone(), plan, remote: None };
+    let first = rounds.round(0, &[]).unwrap();
+    assert_eq!((first.dim, first.config.stall.as_ref().map(|s| s.window)), (1, Some(2)));
+    let record = RoundRecord {
+        round: 1,
+        dim: 2,
+        expr: "2*s2".into(),
+        prefix: vec!["mul".into(), "2".into(), "s2".into()],
+        train_reward: 0.0,
+        restart: 0,
+        policy: String::new(),
+        heldout: Default::default(),
+        validation: None,
+        wall_seconds: 0.0,
+    };
+    let second = rounds.round(1, &[record]).unwrap();
+    assert_eq!((second.dim, second.config.stall.clone()), (0, None));
+
+    let refused = |dims: Vec<usize>, config: &mut SearchConfig| {
+        config.stall.as_mut().unwrap().dims = Some(dims);
+        let e = config.validate_for(&spec, true).unwrap_err();
+        (e.path, e.message)
+    };
+    assert_eq!(
+        refused(vec![], &mut config),
+        ("stall.dims".into(), "names no dimension: leave stall out to end no episode early".into())
+    );
+    assert_eq!(
+        refused(vec![3], &mut config),
+        ("stall.dims".into(), "dimension 3: Toy2-v0 has dimensions 1 to 2".into())
+    );
+    config.anchoring.order = vec![2];
+    config.anchoring.fixed.insert(1, "s1".into());
+    assert_eq!(
+        refused(vec![1], &mut config),
+        ("stall.dims".into(), "dimension 1: it is fixed, so it is not searched".into())
+    );
+}

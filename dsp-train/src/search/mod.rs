@@ -154,6 +154,9 @@ impl Search {
         if let Some(&budget) = config.anchoring.budgets.get(&(dim + 1)) {
             config.budget = budget;
         }
+        if config.stall.as_ref().is_some_and(|s| !s.applies_to(dim + 1)) {
+            config.stall = None;
+        }
         let spec = make(&registration)?.spec().clone();
         if frame.sources.len() != spec.action_size() || dim >= spec.action_size() {
             return Err(SearchError::NoSuchDimension {

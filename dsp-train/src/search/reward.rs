@@ -248,20 +248,20 @@ mod tests {
         let (plain, one) = reward(None);
         assert_eq!(score(&plain, &one), Outcome::Exact(10.0));
         // Four steps earning nothing (steps 6 to 9, 1-based) end the episode after its 9th step.
-        let (stalled, one) = reward(Some(Stall { window: 4, min_return: 0.5 }));
+        let (stalled, one) = reward(Some(Stall { window: 4, min_return: 0.5, dims: None }));
         assert_eq!(score(&stalled, &one), Outcome::Exact(5.0));
         // A window longer than the gap never sees a return that low: the reward is the plain one.
-        let (patient, one) = reward(Some(Stall { window: 11, min_return: 0.5 }));
+        let (patient, one) = reward(Some(Stall { window: 11, min_return: 0.5, dims: None }));
         assert_eq!(score(&patient, &one), Outcome::Exact(10.0));
         // A window of ten sees exactly the ten empty steps once, after step 15.
-        let (edge, one) = reward(Some(Stall { window: 10, min_return: 0.0 }));
+        let (edge, one) = reward(Some(Stall { window: 10, min_return: 0.0, dims: None }));
         assert_eq!(score(&edge, &one), Outcome::Exact(5.0));
         // The first window is steps 2 to W + 1: an episode runs at least W + 1 steps. With
         // W = 3, steps 2, 3, 4 earn 3 > 2.5 and so do 3, 4, 5; steps 4, 5, 6 earn 2.
-        let (early, one) = reward(Some(Stall { window: 3, min_return: 2.5 }));
+        let (early, one) = reward(Some(Stall { window: 3, min_return: 2.5, dims: None }));
         assert_eq!(score(&early, &one), Outcome::Exact(5.0));
         // With a bar no window clears, every episode ends after W + 1 = 2 steps.
-        let (at_once, one) = reward(Some(Stall { window: 1, min_return: 100.0 }));
+        let (at_once, one) = reward(Some(Stall { window: 1, min_return: 100.0, dims: None }));
         assert_eq!(score(&at_once, &one), Outcome::Exact(2.0));
     }
 }
