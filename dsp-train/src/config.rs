@@ -407,9 +407,10 @@ impl SearchConfig {
         }
         // MountainCar's policies can fail on one or two starts in a thousand (the car never
         // climbs out before the 999 steps end): 1000 validation episodes often show no
-        // failure at all, 5000 rank such policies below those that never fail. Half the budget pays for them and lost nothing measured: 99.14
-        // held-out on seeds 0, 1 and 2 in 121-138 s, against 99.14, 99.15, 98.96 in 229-253 s
-        // (docs/training.md, "Selection").
+        // failure at all, 5000 rank such policies below those that never fail. Half the
+        // budget pays for them and lost nothing measured: 99.14 held-out on seeds 0, 1 and 2
+        // in 121-138 s, against 99.14, 99.15, 98.96 in 229-253 s (docs/training.md,
+        // "Selection").
         if env_id.starts_with("MountainCarContinuous-") {
             c.budget = 100_000;
             c.validation.episodes = 5000;

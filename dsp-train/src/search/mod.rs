@@ -182,6 +182,12 @@ impl Search {
         self.remote.as_deref()
     }
 
+    /// Returns of `policy` on the held-out episodes (`evaluation`).
+    fn heldout(&self, policy: &PolicyFile) -> Result<ReturnStats, SearchError> {
+        let e = &self.config.evaluation;
+        Ok(evaluate_hybrid(&Hybrid::of_policy(policy), &self.registration, e.first_seed, e.episodes, self.remote())?)
+    }
+
     /// The mean return of a fully symbolic policy on the validation episodes.
     fn validation_mean(&self, policy: &PolicyFile) -> Result<f64, SearchError> {
         let v = &self.config.validation;
@@ -508,21 +514,16 @@ impl Search {
             Some(k) => constants::with_fitted(&found, &fits[k].1.optimized.exprs),
             None => found.clone(),
         };
-        let heldout = |p: &PolicyFile| {
-            let (first, n) = (c.evaluation.first_seed, c.evaluation.episodes);
-            evaluate_hybrid(&Hybrid::of_policy(p), &self.registration, first, n, self.remote())
-                .map_err(SearchError::from)
-        };
         let episodes = c.evaluation.episodes;
         if observer.should_stop() {
             return Ok(None);
         }
         observer.stage(Stage::HeldOut { episodes });
-        let before = heldout(&found)?;
+        let before = self.heldout(&found)?;
         let improved = winner.is_some();
         let after = if improved {
             observer.stage(Stage::HeldOutOptimized { episodes });
-            heldout(&policy)?
+            self.heldout(&policy)?
         } else {
             before
         };
@@ -549,14 +550,7 @@ impl Search {
             }),
         );
         if let Some(r) = &readable {
-            extra.insert(
-                "readable".into(),
-                serde_json::json!({
-                    "expressions": r.actions.iter().map(dsp_codegen::infix::print).collect::<Vec<_>>(),
-                    "digits": r.digits,
-                    "validation": r.validation,
-                }),
-            );
+            extra.insert("readable".into(), r.record());
         }
         let texts =
             |ps: &PolicyFile| -> serde_json::Value { ps.formulas().into_iter().map(serde_json::Value::from).collect() };
@@ -728,6 +722,17 @@ pub struct Readable {
     pub digits: usize,
     /// Its mean return on the validation episodes.
     pub validation: f64,
+}
+
+impl Readable {
+    /// The rewrite as policy.json's provenance records it, under `readable`.
+    pub fn record(&self) -> serde_json::Value {
+        serde_json::json!({
+            "expressions": self.actions.iter().map(dsp_codegen::infix::print).collect::<Vec<_>>(),
+            "digits": self.digits,
+            "validation": self.validation,
+        })
+    }
 }
 
 fn make(registration: &Registration) -> Result<Box<dyn env::Env>, SearchError> {

@@ -12,7 +12,6 @@ use super::run::{Observer, Stage};
 use super::{Readable, Search, SearchError, constants, evaluation_of};
 use crate::config::SearchConfig;
 use crate::env::Registration;
-use crate::evaluate::evaluate_hybrid;
 use crate::hybrid::Hybrid;
 use crate::rollout::ReturnStats;
 
@@ -58,19 +57,14 @@ pub fn refit(
     let Some(fit) = search.fit_constants(policy, validation_before, 0, 1, observer)? else { return Ok(None) };
     let improved = fit.optimized.improved;
     let mut result = if improved { constants::with_fitted(policy, &fit.optimized.exprs) } else { policy.clone() };
-    let heldout = |p: &PolicyFile| {
-        let (first, n) = (c.evaluation.first_seed, c.evaluation.episodes);
-        evaluate_hybrid(&Hybrid::of_policy(p), &search.registration, first, n, search.remote())
-            .map_err(SearchError::from)
-    };
     if observer.should_stop() {
         return Ok(None);
     }
     observer.stage(Stage::HeldOut { episodes: c.evaluation.episodes });
-    let heldout_before = heldout(policy)?;
+    let heldout_before = search.heldout(policy)?;
     let heldout_after = if improved {
         observer.stage(Stage::HeldOutOptimized { episodes: c.evaluation.episodes });
-        heldout(&result)?
+        search.heldout(&result)?
     } else {
         heldout_before
     };
@@ -113,14 +107,7 @@ pub fn refit(
     }
     match &readable {
         Some(r) => {
-            provenance.extra.insert(
-                "readable".into(),
-                serde_json::json!({
-                    "expressions": r.actions.iter().map(dsp_codegen::infix::print).collect::<Vec<_>>(),
-                    "digits": r.digits,
-                    "validation": r.validation,
-                }),
-            );
+            provenance.extra.insert("readable".into(), r.record());
         }
         // The old rewrite rounded the old constants.
         None if improved => {
