@@ -184,6 +184,22 @@ pub struct ConstantOptimization {
     /// How many finalists get their constants fitted under `validation.select = best`: the
     /// chosen one and the next best on validation; the best result on validation is kept.
     pub candidates: usize,
+    /// CMA-ES's initial step, relative to each constant (a constant `c` first moves by about
+    /// `step * max(|c|, 0.1)`). The default suits constants as the generator samples them,
+    /// which may be far from their best; a refit of constants already fitted wants a smaller
+    /// one. Not written when it is the default, so configurations recorded before it existed
+    /// keep their fingerprints.
+    #[serde(skip_serializing_if = "ConstantOptimization::is_default_step")]
+    pub step: f64,
+}
+
+impl ConstantOptimization {
+    /// CMA-ES's initial step when none is configured.
+    pub const DEFAULT_STEP: f64 = 0.3;
+
+    fn is_default_step(step: &f64) -> bool {
+        *step == Self::DEFAULT_STEP
+    }
 }
 
 /// Validation: the search's finalists (every restart's hall of fame and the complexity front,
@@ -352,7 +368,7 @@ impl Default for LibraryConfig {
 
 impl Default for ConstantOptimization {
     fn default() -> Self {
-        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500, candidates: 1 }
+        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500, candidates: 1, step: Self::DEFAULT_STEP }
     }
 }
 
@@ -547,6 +563,10 @@ impl SearchConfig {
             if value < min || value > max {
                 return Err(bad(path, format!("{value}: must be {min} to {max}")));
             }
+        }
+        let step = self.constant_optimization.step;
+        if !(step > 0.0 && step <= 10.0) {
+            return Err(bad("constant_optimization.step", format!("{step}: must be above 0 and at most 10")));
         }
         if self.library.constants.len() > LIMITS.constants {
             return Err(bad("library.constants", format!("at most {} constants", LIMITS.constants)));
@@ -1055,7 +1075,12 @@ fn json_kind(value: &serde_json::Value) -> &'static str {
 /// a bad one is named.
 const KEYED_BY_DIMENSION: &[&str] = &["anchoring.fixed", "anchoring.budgets"];
 
-/// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks.
+/// Fields not serialized at their default, so that configurations recorded before they existed
+/// keep their fingerprints: `base` lacks them then, and a file may still set them.
+const UNSERIALIZED_AT_DEFAULT: &[&str] = &["constant_optimization.step", "stall.dims"];
+
+/// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks
+/// (but for [`UNSERIALIZED_AT_DEFAULT`]).
 fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> Result<(), ConfigError> {
     use serde_json::Value;
     match (base, patch) {
@@ -1072,17 +1097,19 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
                 }
                 match b.get_mut(&key) {
                     Some(slot) if slot.is_object() && value.is_object() => merge(slot, value, &here)?,
-                    Some(slot) => *slot = value,
                     // An optional block that is off by default (null) accepts a whole object.
+                    Some(slot) => *slot = value,
+                    None if UNSERIALIZED_AT_DEFAULT.contains(&here.as_str()) => {
+                        b.insert(key, value);
+                    }
                     None => {
-                        let known: Vec<&String> = b.keys().collect();
-                        return Err(bad(
-                            &here,
-                            format!(
-                                "unknown key; known keys here: {}",
-                                known.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", ")
-                            ),
-                        ));
+                        let unserialized = UNSERIALIZED_AT_DEFAULT
+                            .iter()
+                            .filter_map(|full| full.rsplit_once('.'))
+                            .filter(|(parent, _)| *parent == path)
+                            .map(|(_, name)| name);
+                        let known: Vec<&str> = b.keys().map(String::as_str).chain(unserialized).collect();
+                        return Err(bad(&here, format!("unknown key; known keys here: {}", known.join(", "))));
                     }
                 }
             }
@@ -1109,6 +1136,28 @@ mod tests {
         }
         assert_eq!(SearchConfig::for_env("gym-0.15.4:Pendulum-v0").constant_optimization.episodes, 200);
         assert_eq!(SearchConfig::for_env("InvertedPendulumSwingupBulletEnv-v0").constant_optimization.episodes, 50);
+    }
+
+    /// A recorded configuration is fingerprinted (a resume must match it): the step is written
+    /// only when it is not the default, so runs recorded before it existed still resume.
+    #[test]
+    fn fields_left_unserialized_at_their_default_are_still_read_from_a_file() {
+        let default = serde_json::to_value(SearchConfig::default()).unwrap();
+        assert!(default["constant_optimization"].get("step").is_none(), "{default}");
+        let config = SearchConfig::default().merge_json(r#"{"constant_optimization": {"step": 0.05}}"#).unwrap();
+        assert_eq!(config.constant_optimization.step, 0.05);
+        let written = serde_json::to_value(&config).unwrap();
+        assert_eq!(written["constant_optimization"]["step"], 0.05);
+        assert_eq!(SearchConfig::default().merge_json(&written.to_string()).unwrap(), config);
+        // A stall rule already on, without dimensions, takes them from a file.
+        let stalled = SearchConfig::default().merge_json(r#"{"stall": {"window": 100, "min_return": 1}}"#).unwrap();
+        let limited = stalled.merge_json(r#"{"stall": {"dims": [1]}}"#).unwrap();
+        assert_eq!(limited.stall.unwrap().dims, Some(vec![1]));
+        let e = SearchConfig::default().merge_json(r#"{"constant_optimization": {"steps": 1}}"#).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "constant_optimization.steps: unknown key; known keys here: enabled, episodes, evaluations, candidates, step"
+        );
     }
 
     #[test]

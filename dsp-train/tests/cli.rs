@@ -314,6 +314,10 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", &out, "--evaluations", "0"],
             "config: constant_optimization: episodes and evaluations must be at least 1",
         ),
+        (
+            vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", &out, "--step", "0"],
+            "config: constant_optimization.step: 0: must be above 0 and at most 10",
+        ),
     ];
     for (args, message) in cases {
         let o = dsp_train(&args);
@@ -982,6 +986,7 @@ fn a_refit_improves_a_weak_gain_and_records_itself() {
     let record = &refits[0];
     assert_eq!(record["improved"], true);
     assert_eq!(record["expressions_before"][0], "-0.1*s3 - s2");
+    assert_eq!(record["step"], 0.3);
     for (before, after) in [("train_reward_before", "train_reward_after"), ("validation_before", "validation_after")] {
         assert!(record[after].as_f64().unwrap() > record[before].as_f64().unwrap(), "{record}");
     }

@@ -30,6 +30,10 @@ pub struct RefitArgs {
     /// Fitting episodes per evaluation, on the training seeds.
     #[arg(long, allow_negative_numbers = true)]
     episodes: Option<usize>,
+    /// CMA-ES's initial step, relative to each constant (default 0.3, for constants as
+    /// sampled; constants a search already fitted may want less, such as 0.05).
+    #[arg(long, allow_negative_numbers = true)]
+    step: Option<f64>,
     /// CMA-ES's seed (default: the search's).
     #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
@@ -62,6 +66,9 @@ pub fn run(args: RefitArgs) -> CommandResult {
     if let Some(n) = args.episodes {
         config.constant_optimization.episodes = n;
     }
+    if let Some(step) = args.step {
+        config.constant_optimization.step = step;
+    }
     if let Some(seed) = args.seed {
         config.seed = seed;
     }
@@ -72,11 +79,12 @@ pub fn run(args: RefitArgs) -> CommandResult {
     let progress = StageProgress::new(&stop);
     let co = &config.constant_optimization;
     tell!(
-        "refit: {} on {} fitting episodes from seed {}, at most {} evaluations; kept only if better there and on {} validation episodes",
+        "refit: {} on {} fitting episodes from seed {}, at most {} evaluations from step {}; kept only if better there and on {} validation episodes",
         registration.qualified_id(),
         co.episodes,
         config.train_seed,
         co.evaluations,
+        co.step,
         config.validation.episodes
     );
     let result = pool.install(|| refit::refit(&policy, registration, config.clone(), &progress));
@@ -96,8 +104,10 @@ pub fn run(args: RefitArgs) -> CommandResult {
         "{}: {} evaluations; fitting {f0:.3} -> {f1:.3}, validation {v0:.3} -> {v1:.3}",
         if refitted.improved {
             "kept the fitted constants"
+        } else if f1 > f0 {
+            "kept the constants it had (the fit did better on the fitting episodes, not on validation)"
         } else {
-            "kept the constants it had (the fit did not do better on both)"
+            "kept the constants it had (CMA-ES found nothing better on the fitting episodes)"
         },
         refitted.evaluations
     );

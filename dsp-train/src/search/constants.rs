@@ -154,7 +154,8 @@ pub fn mean_return_on(
 /// parameters, since in a multi-action policy the dimensions interact, and the ones found
 /// early were fitted against the anchor, not against each other. A generation's candidates
 /// are scored concurrently (the same figures as one at a time: CMA-ES ranks them after all are
-/// scored), so `score` may spread their episodes over threads and processes. After every
+/// scored), so `score` may spread their episodes over threads and processes. CMA-ES starts
+/// with the relative step `step` (`ConstantOptimization::step`). After every
 /// CMA-ES generation `progress` gets the objective evaluations done and returns whether to go
 /// on; `None` if it said stop.
 pub fn optimize(
@@ -162,6 +163,7 @@ pub fn optimize(
     dims: &[usize],
     score: &(dyn Fn(&PolicyFile) -> f64 + Sync),
     evaluations: usize,
+    step: f64,
     seed: u64,
     progress: &dyn Fn(usize) -> bool,
 ) -> Result<Option<Optimized>, EvalError> {
@@ -199,7 +201,7 @@ pub fn optimize(
             None => 1e300,
         }
     };
-    let mut cma = CMAESOptions::new(vec![0.0; start.len()], 0.3)
+    let mut cma = CMAESOptions::new(vec![0.0; start.len()], step)
         .max_function_evals(evaluations)
         .seed(seed)
         .build(objective)

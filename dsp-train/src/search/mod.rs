@@ -652,7 +652,8 @@ impl Search {
             !observer.should_stop()
         };
         let score = |p: &PolicyFile| constants::mean_return_on(p, &self.registration, &seeds, self.remote());
-        let result = constants::optimize(&start, &dims, &score, evaluations, c.seed, &progress)?;
+        let result =
+            constants::optimize(&start, &dims, &score, evaluations, c.constant_optimization.step, c.seed, &progress)?;
         let Some(result) = result else { return Ok(None) };
         let v = &c.validation;
         observer.stage(Stage::Validation { episodes: v.episodes });

@@ -39,7 +39,7 @@ pub struct Refitted {
 
 /// Fits the constants of every expression of `policy` (for the environment `registration`)
 /// together, by CMA-ES from the constants it has, under `config`: its `constant_optimization`
-/// (evaluations, episodes), `train_seed` (the fitting episodes' first seed), `seed` (CMA-ES's)
+/// (evaluations, episodes, step), `train_seed` (the fitting episodes' first seed), `seed` (CMA-ES's)
 /// and `validation`. Reports each step to `observer`; `None` if it asked to stop (nothing is
 /// half done: a second call redoes it all).
 pub fn refit(
@@ -78,6 +78,7 @@ pub fn refit(
         "first_seed": c.train_seed,
         "seed": c.seed,
         "budget": c.constant_optimization.evaluations,
+        "step": c.constant_optimization.step,
         "evaluations": fit.optimized.evaluations,
         "train_reward_before": fit.optimized.before,
         "train_reward_after": fit.optimized.after,

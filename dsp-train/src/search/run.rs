@@ -179,7 +179,8 @@ pub trait Observer: Sync {
 /// A step after the runs, reported as it starts or advances.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
-    /// Held-out episodes of the policy as found.
+    /// Held-out episodes of the policy before constant optimization (as found, or as given to a
+    /// refit).
     HeldOut {
         /// How many held-out episodes.
         episodes: usize,
