@@ -50,6 +50,12 @@ pub struct SearchConfig {
     /// The first training seed (see `train_episodes`); constant optimization also uses seeds
     /// from here.
     pub train_seed: u64,
+    /// The samples each gradient step trains on scored again on more training episodes;
+    /// `None` (the default) trains on the `train_episodes` rewards alone, as the reference
+    /// does. Not written when absent, so that the fingerprints of searches started without it
+    /// stay as they were.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rescore: Option<Rescore>,
     /// Training episodes that stop making progress end early; `None` (the default) runs every
     /// training episode to its end, as the reference does.
     pub stall: Option<Stall>,
@@ -134,6 +140,22 @@ impl Stall {
     pub fn applies_to(&self, dim: usize) -> bool {
         self.dims.as_ref().is_none_or(|dims| dims.contains(&dim))
     }
+}
+
+/// Rescoring the kept samples (docs/training.md, "Rescoring the kept samples"), a departure
+/// from the reference: each iteration, the distinct samples at or above the batch's quantile
+/// (those the gradient step trains on) are scored on `episodes` more training episodes, seeds
+/// `train_seed + train_episodes + i`, and their reward becomes the mean over all
+/// `train_episodes + episodes` episodes. The step then weights each by its rescored reward less
+/// the lowest among them, and the hall of fame, the front and the priority queue take the
+/// rescored rewards. Ten episodes cannot tell apart the many laws that balance a double
+/// pendulum on all ten (every one at the quantile, so every advantage 0); more episodes can,
+/// and only for the few samples that matter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rescore {
+    /// Further training episodes per kept sample, at least 1.
+    pub episodes: usize,
 }
 
 /// Priority queue training, as the reference code's `PQTPolicyOptimizer` and `train.py` do it:
@@ -343,6 +365,7 @@ impl Default for SearchConfig {
             },
             train_episodes: 10,
             train_seed: 1_000_000,
+            rescore: None,
             stall: None,
             scale_rewards: true,
             constant_optimization: ConstantOptimization::default(),
@@ -615,6 +638,11 @@ impl SearchConfig {
                 return Err(bad("stall.dims", "names no dimension: leave stall out to end no episode early"));
             }
         }
+        if let Some(r) = &self.rescore {
+            if r.episodes == 0 || r.episodes > LIMITS.episodes {
+                return Err(bad("rescore.episodes", format!("{}: must be 1 to {}", r.episodes, LIMITS.episodes)));
+            }
+        }
         if let Some(q) = &self.pqt {
             if q.k == 0 || q.k > LIMITS.hall_of_fame {
                 return Err(bad("pqt.k", format!("{}: must be 1 to {}", q.k, LIMITS.hall_of_fame)));
@@ -628,7 +656,8 @@ impl SearchConfig {
         }
         // Constant optimization fits on training seeds too, as many as it has episodes.
         let fit_episodes = if self.constant_optimization.enabled { self.constant_optimization.episodes } else { 0 };
-        let train = seed_range("train_seed", self.train_seed, self.train_episodes.max(fit_episodes))?;
+        let rescored = self.train_episodes + self.rescore.as_ref().map_or(0, |r| r.episodes);
+        let train = seed_range("train_seed", self.train_seed, rescored.max(fit_episodes))?;
         let eval = seed_range("evaluation.first_seed", self.evaluation.first_seed, self.evaluation.episodes)?;
         if train.start < eval.end && eval.start < train.end {
             return Err(bad("train_seed", format!("training seeds {train:?} overlap the evaluation seeds {eval:?}")));
@@ -721,6 +750,14 @@ impl SearchConfig {
     /// The seeds of the training episodes.
     pub fn train_seeds(&self) -> Vec<u64> {
         (0..self.train_episodes as u64).map(|i| self.train_seed + i).collect()
+    }
+
+    /// The seeds of the episodes that rescore the kept samples: the `rescore.episodes` after
+    /// the training ones (empty without `rescore`).
+    pub fn rescore_seeds(&self) -> Vec<u64> {
+        let n = self.rescore.as_ref().map_or(0, |r| r.episodes) as u64;
+        let first = self.train_seed + self.train_episodes as u64;
+        (0..n).map(|i| first + i).collect()
     }
 
     /// Iterations per run.
@@ -1077,7 +1114,7 @@ const KEYED_BY_DIMENSION: &[&str] = &["anchoring.fixed", "anchoring.budgets"];
 
 /// Fields not serialized at their default, so that configurations recorded before they existed
 /// keep their fingerprints: `base` lacks them then, and a file may still set them.
-const UNSERIALIZED_AT_DEFAULT: &[&str] = &["constant_optimization.step", "stall.dims"];
+const UNSERIALIZED_AT_DEFAULT: &[&str] = &["rescore", "constant_optimization.step", "stall.dims"];
 
 /// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks
 /// (but for [`UNSERIALIZED_AT_DEFAULT`]).
@@ -1105,7 +1142,7 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
                     None => {
                         let unserialized = UNSERIALIZED_AT_DEFAULT
                             .iter()
-                            .filter_map(|full| full.rsplit_once('.'))
+                            .map(|full| full.rsplit_once('.').unwrap_or(("", full)))
                             .filter(|(parent, _)| *parent == path)
                             .map(|(_, name)| name);
                         let known: Vec<&str> = b.keys().map(String::as_str).chain(unserialized).collect();
@@ -1158,6 +1195,23 @@ mod tests {
             e.to_string(),
             "constant_optimization.steps: unknown key; known keys here: enabled, episodes, evaluations, candidates, step"
         );
+    }
+
+    #[test]
+    fn rescoring_needs_episodes_on_seeds_of_its_own() {
+        let rescored = |text: &str| SearchConfig::default().merge_json(text).unwrap().validate();
+        let e = rescored(r#"{"rescore": {"episodes": 0}}"#).unwrap_err();
+        assert_eq!(e.to_string(), "rescore.episodes: 0: must be 1 to 10000000");
+        // Training seeds 1990..2009 with the rescoring's: the last ten are validation seeds.
+        let e = rescored(
+            r#"{"train_seed": 1990, "rescore": {"episodes": 10}, "constant_optimization": {"episodes": 1},
+            "evaluation": {"first_seed": 0, "episodes": 1000}, "validation": {"first_seed": 2000}}"#,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("1990..2010"), "{e}");
+        let config = SearchConfig::default().merge_json(r#"{"rescore": {"episodes": 3}}"#).unwrap();
+        assert_eq!(config.rescore_seeds(), [1_000_010, 1_000_011, 1_000_012]);
+        assert_eq!(SearchConfig::default().rescore_seeds(), Vec::<u64>::new());
     }
 
     #[test]

@@ -114,6 +114,33 @@ fn the_policy_does_not_depend_on_the_thread_count() {
     assert_eq!(timeless(&dir.path().join("one/policy.json")), timeless(&dir.path().join("two/policy.json")));
 }
 
+/// Rescoring the kept samples on more episodes (`rescore`) keeps the search deterministic
+/// across thread counts, changes what it learns from, and is recorded with the configuration.
+#[test]
+fn a_rescored_search_does_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("rescore.json");
+    let mut rescored: serde_json::Value = serde_json::from_str(TINY).unwrap();
+    rescored["rescore"] = serde_json::json!({"episodes": 5});
+    std::fs::write(&config, rescored.to_string()).unwrap();
+    for threads in ["1", "2"] {
+        let out = dir.path().join(threads);
+        let args =
+            ["search", "--env", "Pendulum-v0", "--out", out.to_str().unwrap(), "--config", config.to_str().unwrap()];
+        let o = dsp_train(&[&args[..], &["--seed", "3", "--threads", threads]].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let (one, two) = (dir.path().join("1"), dir.path().join("2"));
+    assert_eq!(timeless(&one.join("policy.json")), timeless(&two.join("policy.json")));
+    let policy: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("policy.json")).unwrap()).unwrap();
+    assert_eq!(policy["provenance"]["config"]["rescore"]["episodes"], 5);
+    // The same search without it trains on other rewards: its hall of fame differs.
+    assert!(search(dir.path(), "plain", &[]).status.success());
+    let hall = |run: &Path| std::fs::read_to_string(run.join("hall_of_fame.csv")).unwrap();
+    assert_ne!(hall(&one), hall(&dir.path().join("plain")));
+}
+
 #[test]
 fn a_resumed_search_ends_where_an_uninterrupted_one_does() {
     let dir = tempfile::tempdir().unwrap();

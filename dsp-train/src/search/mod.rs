@@ -115,6 +115,8 @@ pub struct Search {
     pub dim: usize,
     prior: Prior,
     reward: RewardFunction,
+    /// The kept samples' second scoring, with `rescore`.
+    rescore: Option<RewardFunction>,
     remote: Option<std::sync::Arc<dyn crate::remote::Remote>>,
 }
 
@@ -167,9 +169,11 @@ impl Search {
         }
         let library = Library::new(&config.library.ops, &config.library.constants, spec.observation_size)?;
         let prior = Prior::new(&library, config.prior.clone());
-        let reward =
-            RewardFunction::new(registration, library.clone(), &frame, dim, config.train_seeds(), config.stall.clone());
-        Ok(Search { config, registration, spec, library, frame, dim, prior, reward, remote: None })
+        let reward_on =
+            |seeds| RewardFunction::new(registration, library.clone(), &frame, dim, seeds, config.stall.clone());
+        let reward = reward_on(config.train_seeds());
+        let rescore = config.rescore.is_some().then(|| reward_on(config.rescore_seeds()));
+        Ok(Search { config, registration, spec, library, frame, dim, prior, reward, rescore, remote: None })
     }
 
     /// The search with batches scored by `remote`'s processes too.
@@ -246,7 +250,7 @@ impl Search {
                 return Ok(());
             }
             warmed.par_iter_mut().filter(|s| !s.is_done(&fit_config)).for_each(|state| {
-                run::iterate(&fit_config, &self.library, &self.prior, &imitation, None, state, &cache, None);
+                run::iterate(&fit_config, &self.library, &self.prior, &imitation, None, state, &cache, None, None);
             });
         }
         for (mut state, &i) in warmed.into_iter().zip(&cold) {
@@ -284,13 +288,31 @@ impl Search {
         let c = &self.config;
         // One cache for the round's restarts: what one has scored, the others read.
         let cache = RewardCache::new();
+        let rescore_cache = RewardCache::new();
+        let rescorer = self.rescore.as_ref().map(|scorer| run::Rescorer {
+            scorer,
+            cache: &rescore_cache,
+            first: c.train_episodes,
+            further: c.rescore.as_ref().map_or(0, |r| r.episodes),
+        });
         while !observer.should_stop() {
             let active: Vec<&mut RunState> = states.iter_mut().filter(|s| !s.is_done(c)).collect();
             if active.is_empty() {
                 break;
             }
             active.into_par_iter().for_each(|state| {
-                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, &cache, self.remote.as_deref());
+                let remote = self.remote.as_deref();
+                run::iterate(
+                    c,
+                    &self.library,
+                    &self.prior,
+                    &self.reward,
+                    scale,
+                    state,
+                    &cache,
+                    remote,
+                    rescorer.as_ref(),
+                );
                 observer.iteration(state, &self.library);
                 if state.iteration % c.checkpoint_every == 0 {
                     observer.checkpoint(state);

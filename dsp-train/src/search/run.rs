@@ -576,6 +576,47 @@ pub fn offer_scored<S: Scorer>(
     rewards
 }
 
+/// The kept samples' second scoring (config `rescore`): the scorer on the further episodes,
+/// the round's cache of what it scored (shared by the restarts, like the training rewards'),
+/// and how many episodes each scoring has, to weight the two means.
+pub struct Rescorer<'a, S> {
+    /// Scores on the `rescore.episodes` further training episodes.
+    pub scorer: &'a S,
+    /// What `scorer` has scored this round.
+    pub cache: &'a RewardCache,
+    /// Episodes of the first scoring (`train_episodes`).
+    pub first: usize,
+    /// Episodes of the second (`rescore.episodes`).
+    pub further: usize,
+}
+
+impl<S: Scorer> Rescorer<'_, S> {
+    /// The rewards over all the episodes of the distinct samples among `kept` (their first
+    /// rewards given), scored on this process's threads.
+    fn rescore<'t>(&self, kept: &[(&'t [u8], f64)]) -> HashMap<&'t [u8], f64> {
+        let mut distinct: Vec<(&[u8], f64)> = kept.to_vec();
+        distinct.sort_unstable_by(|a, b| a.0.cmp(b.0));
+        distinct.dedup_by(|a, b| a.0 == b.0);
+        let tokens: Vec<&[u8]> = distinct.iter().map(|d| d.0).collect();
+        // As `offer_scored`: a threshold no reward reaches, so every one is scored exactly.
+        let k = tokens.len() + 1;
+        let (outcomes, _) =
+            score_batch(self.scorer, &tokens, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, self.cache, None);
+        let (n1, n2) = (self.first as f64, self.further as f64);
+        distinct
+            .iter()
+            .zip(outcomes)
+            .map(|(&(t, first), outcome)| {
+                let further = match outcome {
+                    Outcome::Exact(r) => r,
+                    Outcome::Below(_) => unreachable!("a threshold of negative infinity screens nothing"),
+                };
+                (t, (n1 * first + n2 * further) / (n1 + n2))
+            })
+            .collect()
+    }
+}
+
 /// Runs iterations until the budget is spent or the observer asks to stop: one run alone.
 #[allow(clippy::too_many_arguments)]
 pub fn run<S: Scorer>(
@@ -589,7 +630,7 @@ pub fn run<S: Scorer>(
     observer: &dyn Observer,
 ) {
     while !state.is_done(config) && !observer.should_stop() {
-        iterate(config, library, prior, reward, reward_scale, state, cache, None);
+        iterate(config, library, prior, reward, reward_scale, state, cache, None, None);
         observer.iteration(state, library);
         if state.iteration % config.checkpoint_every == 0 {
             observer.checkpoint(state);
@@ -598,8 +639,8 @@ pub fn run<S: Scorer>(
     observer.checkpoint(state);
 }
 
-/// One iteration: sample a batch, score it (with `remote`'s processes too, if given), take one
-/// gradient step, log it.
+/// One iteration: sample a batch, score it (with `remote`'s processes too, if given), rescore
+/// the samples it keeps with `rescorer` (if given), take one gradient step, log it.
 #[allow(clippy::too_many_arguments)]
 pub fn iterate<S: Scorer>(
     config: &SearchConfig,
@@ -610,6 +651,7 @@ pub fn iterate<S: Scorer>(
     state: &mut RunState,
     cache: &RewardCache,
     remote: Option<&dyn Remote>,
+    rescorer: Option<&Rescorer<S>>,
 ) {
     let start = Instant::now();
     let spent = state.seconds();
@@ -631,8 +673,23 @@ pub fn iterate<S: Scorer>(
         distinct.par_iter().map(|&t| (t, front::complexity(library, t))).collect::<Vec<_>>().into_iter().collect();
     let front_bar = |t: &[u8]| state.front.bar(complexities[t]);
     let (outcomes, evaluated) = score_batch(reward, &tokens, k, hall_bar, &front_bar, cache, remote);
-    let exact: Vec<Option<f64>> =
+    let mut exact: Vec<Option<f64>> =
         outcomes.iter().map(|o| if let Outcome::Exact(r) = o { Some(*r) } else { None }).collect();
+    // Screened samples are below the quantile by construction, so the selection sees every
+    // reward it needs. With rescoring it is made on the first scoring, since a rescored
+    // reward that falls must not let in a screened sample whose reward is unknown: the
+    // samples kept, and the first scoring's quantile.
+    let rescored = rescorer.map(|rescorer| {
+        let first: Vec<f64> = exact.iter().map(|r| r.unwrap_or(f64::NEG_INFINITY)).collect();
+        let (quantile, kept) = risk_seeking_selection(&first, config.epsilon);
+        let samples: Vec<(&[u8], f64)> = kept.iter().map(|&(i, _)| (tokens[i], first[i])).collect();
+        let rewards = rescorer.rescore(&samples);
+        let kept: Vec<usize> = kept.into_iter().map(|(i, _)| i).collect();
+        for &i in &kept {
+            exact[i] = Some(rewards[tokens[i]]);
+        }
+        (quantile, kept)
+    });
     let mut front_changed = false;
     for (s, r) in batch.iter().zip(&exact) {
         if let Some(r) = r {
@@ -642,14 +699,20 @@ pub fn iterate<S: Scorer>(
         }
     }
 
-    // The policy gradient on scaled rewards. Screened samples are below the quantile by
-    // construction, so the selection sees every reward it needs.
+    // The policy gradient on scaled rewards.
     let scale = |r: f64| match reward_scale {
         Some((lo, hi)) => (r - lo) / (hi - lo),
         None => r,
     };
     let scaled: Vec<f64> = exact.iter().map(|r| r.map_or(f64::NEG_INFINITY, scale)).collect();
-    let (threshold, kept) = risk_seeking_selection(&scaled, config.epsilon);
+    let (threshold, kept) = match rescored {
+        // The same samples, each weighted by its rescored reward less the lowest of theirs.
+        Some((quantile, kept)) => {
+            let lowest = kept.iter().map(|&i| scaled[i]).fold(f64::INFINITY, f64::min);
+            (scale(quantile), kept.into_iter().map(|i| (i, scaled[i] - lowest)).collect())
+        }
+        None => risk_seeking_selection(&scaled, config.epsilon),
+    };
     let n_kept = kept.len() as f64;
     let policy_gradient = config.pqt.as_ref().is_none_or(|q| q.use_pg);
     let mut terms: Vec<GradientTerm> = kept
@@ -947,6 +1010,52 @@ mod tests {
         }
     }
 
+    /// The double pendulum's case in miniature: the first scoring caps rewards at 1, which
+    /// any expression with an `s2` leaf reaches, so the kept samples all tie at the quantile
+    /// and every advantage is 0; the further episodes count the leaves.
+    #[test]
+    fn rescoring_the_kept_samples_tells_apart_what_the_first_scoring_ties() {
+        let mut config = SearchConfig::default();
+        config.budget = 60 * config.batch_size;
+        config.early_stop.enabled = false;
+        let (library, s2) = leaf_library();
+        let prior = Prior::new(&library, config.prior.clone());
+        let first = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 1.0 };
+        let further = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: f64::INFINITY };
+        let rescore_cache = RewardCache::new();
+        let rescorer = Rescorer { scorer: &further, cache: &rescore_cache, first: 10, further: 30 };
+        let train = |rescorer: Option<&Rescorer<CountLeaves>>| {
+            let mut state = RunState::new(&config, &library, 0);
+            let cache = RewardCache::new();
+            while !state.is_done(&config) {
+                iterate(&config, &library, &prior, &first, None, &mut state, &cache, None, rescorer);
+            }
+            state
+        };
+        let (tied, rescored) = (train(None), train(Some(&rescorer)));
+        // A kept sample's reward is the mean over all 40 episodes: 10 capped, 30 counted.
+        for e in &rescored.hall.entries {
+            let leaves = e.tokens.iter().filter(|&&t| t == s2).count() as f64;
+            assert_eq!(e.reward, (10.0 * leaves.min(1.0) + 30.0 * leaves) / 40.0, "{:?}", e.tokens);
+        }
+        assert!(tied.hall.entries.iter().all(|e| e.reward <= 1.0));
+        // Each distinct kept sample was rescored once in all: the cache answered the rest.
+        let rescored_tokens = further.scored.into_inner().unwrap();
+        let mut distinct: Vec<&Vec<u8>> = rescored_tokens.iter().map(|(t, _)| t).collect();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(distinct.len(), rescored_tokens.len());
+        // Only the rescored search learns to use more s2 leaves.
+        let leaves = |state: &RunState| {
+            let mut rng = ChaCha12Rng::seed_from_u64(7);
+            let batch = state.generator.sample(&library, &prior, 2000, config.entropy_gamma, &mut rng);
+            batch.iter().map(|b| b.tokens.iter().filter(|&&t| t == s2).count()).sum::<usize>() as f64 / 2000.0
+        };
+        let (tied, rescored) = (leaves(&tied), leaves(&rescored));
+        eprintln!("s2 leaves per sample: {tied} tied, {rescored} rescored");
+        assert!(rescored > tied + 0.5, "s2 leaves per sample: {tied} tied, {rescored} rescored");
+    }
+
     #[test]
     fn restarts_sharing_a_cache_end_as_they_do_alone_with_fewer_evaluations() {
         let mut config = SearchConfig::default();
@@ -968,7 +1077,7 @@ mod tests {
         let mut ends_shared: Vec<RunState> = (0..2).map(|r| RunState::new(&config, &library, r)).collect();
         while ends_shared.iter().any(|s| !s.is_done(&config)) {
             for state in &mut ends_shared {
-                iterate(&config, &library, &prior, &shared, None, state, &cache, None);
+                iterate(&config, &library, &prior, &shared, None, state, &cache, None, None);
             }
         }
         for (a, b) in ends_alone.iter().zip(&ends_shared) {
