@@ -1010,9 +1010,9 @@ mod tests {
         }
     }
 
-    /// The double pendulum's case in miniature: the first scoring caps rewards at 1, which
-    /// any expression with an `s2` leaf reaches, so the kept samples all tie at the quantile
-    /// and every advantage is 0; the further episodes count the leaves.
+    /// First rewards that cannot tell the kept samples apart, in miniature: the first scoring
+    /// caps rewards at 1, which any expression with an `s2` leaf reaches, so the kept samples
+    /// all tie at the quantile and every advantage is 0; the further episodes count the leaves.
     #[test]
     fn rescoring_the_kept_samples_tells_apart_what_the_first_scoring_ties() {
         let mut config = SearchConfig::default();
