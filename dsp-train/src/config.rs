@@ -1143,7 +1143,7 @@ fn merge(base: &mut serde_json::Value, patch: serde_json::Value, path: &str) -> 
                         let unserialized = UNSERIALIZED_AT_DEFAULT
                             .iter()
                             .map(|full| full.rsplit_once('.').unwrap_or(("", full)))
-                            .filter(|(parent, _)| *parent == path)
+                            .filter(|(parent, name)| *parent == path && !b.contains_key(*name))
                             .map(|(_, name)| name);
                         let known: Vec<&str> = b.keys().map(String::as_str).chain(unserialized).collect();
                         return Err(bad(&here, format!("unknown key; known keys here: {}", known.join(", "))));

@@ -135,10 +135,20 @@ fn a_rescored_search_does_not_depend_on_the_thread_count() {
     let policy: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(one.join("policy.json")).unwrap()).unwrap();
     assert_eq!(policy["provenance"]["config"]["rescore"]["episodes"], 5);
-    // The same search without it trains on other rewards: its hall of fame differs.
+    // The same search without it takes another gradient step: its second batch differs (the
+    // first is sampled before any step).
     assert!(search(dir.path(), "plain", &[]).status.success());
-    let hall = |run: &Path| std::fs::read_to_string(run.join("hall_of_fame.csv")).unwrap();
-    assert_ne!(hall(&one), hall(&dir.path().join("plain")));
+    let entropies = |run: &Path| -> Vec<String> {
+        let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+        let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();
+        let column = header.iter().position(|h| *h == "entropy").unwrap();
+        // Restart 0's iterations 1 and 2.
+        let rows = log.lines().skip(1).filter(|row| row.starts_with("0,")).take(2);
+        rows.map(|row| row.split(',').nth(column).unwrap().to_string()).collect()
+    };
+    let (rescored, plain) = (entropies(&one), entropies(&dir.path().join("plain")));
+    assert_eq!(rescored[0], plain[0]);
+    assert_ne!(rescored[1], plain[1]);
 }
 
 #[test]

@@ -203,7 +203,7 @@ impl StageProgress {
 
 pub fn describe(stage: Stage) -> String {
     match stage {
-        Stage::HeldOut { episodes } => format!("held-out evaluation before constant optimization: {episodes} episodes"),
+        Stage::HeldOut { episodes } => format!("held-out evaluation without the fitted constants: {episodes} episodes"),
         Stage::ConstantOptimization { candidate, of, evaluations, most } => {
             let which = if of > 1 { format!(" of candidate {candidate}/{of}") } else { String::new() };
             format!("constant optimization{which}: {evaluations} of at most {most} evaluations")

@@ -30,8 +30,8 @@ pub struct RefitArgs {
     /// Fitting episodes per evaluation, on the training seeds.
     #[arg(long, allow_negative_numbers = true)]
     episodes: Option<usize>,
-    /// CMA-ES's initial step, relative to each constant (default 0.3, for constants as
-    /// sampled; constants a search already fitted may want less, such as 0.05).
+    /// CMA-ES's initial step, relative to each constant (default: the search's recorded one,
+    /// else 0.3).
     #[arg(long, allow_negative_numbers = true)]
     step: Option<f64>,
     /// CMA-ES's seed (default: the search's).

@@ -176,6 +176,13 @@ impl Search {
         Ok(Search { config, registration, spec, library, frame, dim, prior, reward, rescore, remote: None })
     }
 
+    /// The kept samples' second scoring, with `rescore`, recording into `cache`.
+    fn rescorer<'a>(&'a self, cache: &'a RewardCache) -> Option<run::Rescorer<'a, RewardFunction>> {
+        let further = self.config.rescore.as_ref()?.episodes;
+        let scorer = self.rescore.as_ref()?;
+        Some(run::Rescorer { scorer, cache, first: self.config.train_episodes, further })
+    }
+
     /// The search with batches scored by `remote`'s processes too.
     pub fn with_remote(mut self, remote: Option<std::sync::Arc<dyn crate::remote::Remote>>) -> Search {
         self.remote = remote;
@@ -253,13 +260,16 @@ impl Search {
                 run::iterate(&fit_config, &self.library, &self.prior, &imitation, None, state, &cache, None, None);
             });
         }
+        let rescore_cache = RewardCache::new();
         for (mut state, &i) in warmed.into_iter().zip(&cold) {
             let Some(best) = state.best().cloned() else { return Err(SearchError::NothingEvaluated) };
             let fits: Vec<Vec<u8>> = state.hall.entries.iter().take(w.seeded).map(|e| e.tokens.clone()).collect();
             let expressions = state.iteration * fit_config.batch_size;
             state.keep_only_generator(&self.config, &self.library);
+            let rescorer = self.rescorer(&rescore_cache);
+            let (config, library, remote) = (&self.config, &self.library, self.remote());
             let rewards =
-                run::offer_scored(&self.config, &self.library, &self.reward, &mut state, &fits, self.remote());
+                run::offer_scored(config, library, &self.reward, &mut state, &fits, remote, rescorer.as_ref());
             state.warm_start = Some(warm_start::WarmStartRecord {
                 samples,
                 expressions,
@@ -289,12 +299,7 @@ impl Search {
         // One cache for the round's restarts: what one has scored, the others read.
         let cache = RewardCache::new();
         let rescore_cache = RewardCache::new();
-        let rescorer = self.rescore.as_ref().map(|scorer| run::Rescorer {
-            scorer,
-            cache: &rescore_cache,
-            first: c.train_episodes,
-            further: c.rescore.as_ref().map_or(0, |r| r.episodes),
-        });
+        let rescorer = self.rescorer(&rescore_cache);
         while !observer.should_stop() {
             let active: Vec<&mut RunState> = states.iter_mut().filter(|s| !s.is_done(c)).collect();
             if active.is_empty() {

@@ -542,9 +542,9 @@ fn push_queue(queue: &mut Vec<Scored>, k: usize, tokens: &[u8], reward: f64) {
     queue.truncate(k);
 }
 
-/// Scores `candidates` exactly (nothing screened) and offers them to the run's hall of fame,
-/// front and queue as if they had been sampled; no gradient step, no iteration. Returns their
-/// rewards, in order.
+/// Scores `candidates` exactly (nothing screened), rescored by `rescorer` if given, and offers
+/// them to the run's hall of fame, front and queue as if they had been sampled; no gradient
+/// step, no iteration. Returns their rewards, in order.
 pub fn offer_scored<S: Scorer>(
     config: &SearchConfig,
     library: &Library,
@@ -552,6 +552,7 @@ pub fn offer_scored<S: Scorer>(
     state: &mut RunState,
     candidates: &[Vec<u8>],
     remote: Option<&dyn Remote>,
+    rescorer: Option<&Rescorer<S>>,
 ) -> Vec<f64> {
     let batch: Vec<&[u8]> = candidates.iter().map(Vec::as_slice).collect();
     // A threshold no reward reaches before all are known: every candidate is scored exactly.
@@ -565,6 +566,14 @@ pub fn offer_scored<S: Scorer>(
             Outcome::Below(_) => unreachable!("a threshold of negative infinity screens nothing"),
         })
         .collect();
+    let rewards = match rescorer {
+        Some(rescorer) => {
+            let samples: Vec<(&[u8], f64)> = batch.iter().copied().zip(rewards).collect();
+            let rescored = rescorer.rescore(&samples);
+            batch.iter().map(|t| rescored[t]).collect()
+        }
+        None => rewards,
+    };
     for (tokens, &r) in batch.iter().zip(&rewards) {
         state.hall.offer(config.hall_of_fame, tokens, r);
         let (complexity, divisions) = (front::complexity(library, tokens), front::divisions(library, tokens));
@@ -591,6 +600,13 @@ pub struct Rescorer<'a, S> {
 }
 
 impl<S: Scorer> Rescorer<'_, S> {
+    /// The bound on a rescored reward, given the first scoring's bound: the same mean over all
+    /// the episodes.
+    fn ceiling(&self, first: Option<f64>) -> Option<f64> {
+        let (n1, n2) = (self.first as f64, self.further as f64);
+        Some((n1 * first? + n2 * self.scorer.ceiling()?) / (n1 + n2))
+    }
+
     /// The rewards over all the episodes of the distinct samples among `kept` (their first
     /// rewards given), scored on this process's threads.
     fn rescore<'t>(&self, kept: &[(&'t [u8], f64)]) -> HashMap<&'t [u8], f64> {
@@ -682,10 +698,20 @@ pub fn iterate<S: Scorer>(
     let rescored = rescorer.map(|rescorer| {
         let first: Vec<f64> = exact.iter().map(|r| r.unwrap_or(f64::NEG_INFINITY)).collect();
         let (quantile, kept) = risk_seeking_selection(&first, config.epsilon);
-        let samples: Vec<(&[u8], f64)> = kept.iter().map(|&(i, _)| (tokens[i], first[i])).collect();
-        let rewards = rescorer.rescore(&samples);
         let kept: Vec<usize> = kept.into_iter().map(|(i, _)| i).collect();
+        // Whatever may enter the hall of fame or the front is rescored too, so that every
+        // reward they hold is over the same episodes: a sample at or above their bars as the
+        // batch began (they only rise as it is offered, and screening used the same bars).
+        let mut rescore = vec![false; m];
         for &i in &kept {
+            rescore[i] = true;
+        }
+        for (i, r) in first.iter().enumerate() {
+            rescore[i] |= exact[i].is_some() && (*r >= hall_bar || *r >= front_bar(tokens[i]));
+        }
+        let samples: Vec<(&[u8], f64)> = (0..m).filter(|&i| rescore[i]).map(|i| (tokens[i], first[i])).collect();
+        let rewards = rescorer.rescore(&samples);
+        for i in (0..m).filter(|&i| rescore[i]) {
             exact[i] = Some(rewards[tokens[i]]);
         }
         (quantile, kept)
@@ -752,13 +778,20 @@ pub fn iterate<S: Scorer>(
         state.front_changed = state.iteration;
     }
     let best = state.hall.best().map_or(f64::NEG_INFINITY, |b| b.reward);
+    // The hall's rewards are over the rescoring's episodes too, and so is their bound.
+    let ceiling = match rescorer {
+        Some(rescorer) => rescorer.ceiling(reward.ceiling()),
+        None => reward.ceiling(),
+    };
     if config.early_stop.enabled
-        && reward.ceiling().is_some_and(|ceiling| best >= ceiling)
+        && ceiling.is_some_and(|ceiling| best >= ceiling)
         && state.iteration - state.front_changed >= config.early_stop.patience
     {
         state.stopped_early = true;
     }
     let unique = distinct.len();
+    // With rescoring, the quantile is the first scoring's (the one the samples were kept by)
+    // and the mean mixes both scorings' rewards; `evaluated` counts the first scoring only.
     let quantile = match reward_scale {
         Some((lo, hi)) => lo + threshold * (hi - lo),
         None => threshold,
@@ -953,11 +986,34 @@ mod tests {
         let mut state = RunState::new(&config, &library, 0);
         let sin = library.index_of(super::super::library::LibraryToken::Op(dsp_runtime::Op::Sin)).unwrap();
         let candidates = vec![vec![s2], vec![sin, s2], vec![sin, sin, s2], vec![s2]];
-        let rewards = offer_scored(&config, &library, &ScreensWhenItCan, &mut state, &candidates, None);
+        let rewards = offer_scored(&config, &library, &ScreensWhenItCan, &mut state, &candidates, None, None);
         assert_eq!(rewards, [1.0, 2.0, 3.0, 1.0]);
         assert_eq!(state.hall.entries.iter().map(|e| e.reward).collect::<Vec<_>>(), [3.0, 2.0, 1.0]);
         assert_eq!(state.front.members.len(), 3);
         assert_eq!((state.iteration, state.log.len()), (0, 0));
+    }
+
+    #[test]
+    fn offered_candidates_are_rescored_before_they_enter() {
+        let config = SearchConfig::default();
+        let (library, s2) = leaf_library();
+        let div = library.index_of(super::super::library::LibraryToken::Op(dsp_runtime::Op::Div)).unwrap();
+        // One, two and three s2 leaves: capped at 1 on the first episode, counted on the 3 further.
+        let candidates = vec![vec![s2], vec![div, s2, s2], vec![div, s2, div, s2, s2]];
+        let first = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 1.0 };
+        let further = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: f64::INFINITY };
+        let cache = RewardCache::new();
+        let rescorer = Rescorer { scorer: &further, cache: &cache, first: 1, further: 3 };
+        let mut state = RunState::new(&config, &library, 0);
+        let rewards = offer_scored(&config, &library, &first, &mut state, &candidates, None, Some(&rescorer));
+        assert_eq!(rewards, [1.0, 1.75, 2.5]);
+        assert_eq!(state.hall.entries.iter().map(|e| e.reward).collect::<Vec<_>>(), [2.5, 1.75, 1.0]);
+        assert_eq!(state.front.members.iter().map(|m| m.reward).collect::<Vec<_>>(), [1.0, 1.75, 2.5]);
+        // The bound on a rescored reward is over the same episodes: 1 capped at 1, 3 unbounded.
+        assert_eq!(rescorer.ceiling(first.ceiling()), None);
+        let capped = CountLeaves { s2, scored: Mutex::new(Vec::new()), cap: 2.0 };
+        let bounded = Rescorer { scorer: &capped, cache: &cache, first: 1, further: 3 };
+        assert_eq!(bounded.ceiling(first.ceiling()), Some(1.75));
     }
 
     #[test]
