@@ -147,10 +147,11 @@ impl Stall {
 /// (those the gradient step trains on) are scored on `episodes` more training episodes, seeds
 /// `train_seed + train_episodes + i`, and their reward becomes the mean over all
 /// `train_episodes + episodes` episodes. The step then weights each by its rescored reward less
-/// the lowest among them, and the hall of fame, the front and the priority queue take the
-/// rescored rewards. Ten episodes cannot tell apart the many laws that balance a double
-/// pendulum on all ten (every one at the quantile, so every advantage 0); more episodes can,
-/// and only for the few samples that matter.
+/// the lowest among them; whatever may enter the hall of fame or the front is rescored too, so
+/// that they and the priority queue hold rescored rewards only. The kept samples are the
+/// batch's best on few episodes, so their rewards are the ones most inflated by lucky starts;
+/// more episodes correct that, and only for the few samples that matter. Off by default: on
+/// Pendulum-v0 it lost (docs/training.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Rescore {
