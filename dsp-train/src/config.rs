@@ -208,10 +208,10 @@ pub struct ConstantOptimization {
     /// chosen one and the next best on validation; the best result on validation is kept.
     pub candidates: usize,
     /// CMA-ES's initial step, relative to each constant (a constant `c` first moves by about
-    /// `step * max(|c|, 0.1)`). The default suits constants as the generator samples them,
-    /// which may be far from their best; a refit of constants already fitted wants a smaller
-    /// one. Not written when it is the default, so configurations recorded before it existed
-    /// keep their fingerprints.
+    /// `step * max(|c|, 0.1)`). The default is sized for constants as the generator samples
+    /// them, which may be far from their best; `dsp-train refit --step` sets another. Not
+    /// written when it is the default, so configurations recorded before it existed keep their
+    /// fingerprints.
     #[serde(skip_serializing_if = "ConstantOptimization::is_default_step")]
     pub step: f64,
 }

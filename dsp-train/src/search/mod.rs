@@ -306,18 +306,8 @@ impl Search {
                 break;
             }
             active.into_par_iter().for_each(|state| {
-                let remote = self.remote.as_deref();
-                run::iterate(
-                    c,
-                    &self.library,
-                    &self.prior,
-                    &self.reward,
-                    scale,
-                    state,
-                    &cache,
-                    remote,
-                    rescorer.as_ref(),
-                );
+                let (remote, rescorer) = (self.remote(), rescorer.as_ref());
+                run::iterate(c, &self.library, &self.prior, &self.reward, scale, state, &cache, remote, rescorer);
                 observer.iteration(state, &self.library);
                 if state.iteration % c.checkpoint_every == 0 {
                     observer.checkpoint(state);

@@ -555,17 +555,7 @@ pub fn offer_scored<S: Scorer>(
     rescorer: Option<&Rescorer<S>>,
 ) -> Vec<f64> {
     let batch: Vec<&[u8]> = candidates.iter().map(Vec::as_slice).collect();
-    // A threshold no reward reaches before all are known: every candidate is scored exactly.
-    let k = batch.len() + 1;
-    let (outcomes, _) =
-        score_batch(scorer, &batch, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, &RewardCache::new(), remote);
-    let rewards: Vec<f64> = outcomes
-        .iter()
-        .map(|o| match o {
-            Outcome::Exact(r) => *r,
-            Outcome::Below(_) => unreachable!("a threshold of negative infinity screens nothing"),
-        })
-        .collect();
+    let rewards = score_exactly(scorer, &batch, &RewardCache::new(), remote);
     let rewards = match rescorer {
         Some(rescorer) => {
             let samples: Vec<(&[u8], f64)> = batch.iter().copied().zip(rewards).collect();
@@ -583,6 +573,20 @@ pub fn offer_scored<S: Scorer>(
         }
     }
     rewards
+}
+
+/// The exact rewards of `batch`, in order: scored against a threshold no reward reaches before
+/// all are known, so nothing is screened.
+fn score_exactly<S: Scorer>(scorer: &S, batch: &[&[u8]], cache: &RewardCache, remote: Option<&dyn Remote>) -> Vec<f64> {
+    let k = batch.len() + 1;
+    let (outcomes, _) = score_batch(scorer, batch, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, cache, remote);
+    outcomes
+        .into_iter()
+        .map(|o| match o {
+            Outcome::Exact(r) => r,
+            Outcome::Below(_) => unreachable!("a threshold of negative infinity screens nothing"),
+        })
+        .collect()
 }
 
 /// The kept samples' second scoring (config `rescore`): the scorer on the further episodes,
@@ -614,21 +618,12 @@ impl<S: Scorer> Rescorer<'_, S> {
         distinct.sort_unstable_by(|a, b| a.0.cmp(b.0));
         distinct.dedup_by(|a, b| a.0 == b.0);
         let tokens: Vec<&[u8]> = distinct.iter().map(|d| d.0).collect();
-        // As `offer_scored`: a threshold no reward reaches, so every one is scored exactly.
-        let k = tokens.len() + 1;
-        let (outcomes, _) =
-            score_batch(self.scorer, &tokens, k, f64::NEG_INFINITY, &|_| f64::NEG_INFINITY, self.cache, None);
+        let further = score_exactly(self.scorer, &tokens, self.cache, None);
         let (n1, n2) = (self.first as f64, self.further as f64);
         distinct
             .iter()
-            .zip(outcomes)
-            .map(|(&(t, first), outcome)| {
-                let further = match outcome {
-                    Outcome::Exact(r) => r,
-                    Outcome::Below(_) => unreachable!("a threshold of negative infinity screens nothing"),
-                };
-                (t, (n1 * first + n2 * further) / (n1 + n2))
-            })
+            .zip(further)
+            .map(|(&(t, first), further)| (t, (n1 * first + n2 * further) / (n1 + n2)))
             .collect()
     }
 }
