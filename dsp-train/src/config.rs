@@ -439,11 +439,13 @@ impl SearchConfig {
         if env_id.contains("LunarLander") {
             c.entropy_weight = 0.02;
         }
-        // Constants fitted on 50 episodes overfit them on Pendulum; 200 did better on every seed
-        // at the same wall time as 50 episodes with four times the evaluations
+        // Constants fitted on 50 episodes overfit them on Pendulum. At the same episode steps,
+        // 200 episodes did better than 50 on every seed of 3, and 400 episodes x 750
+        // evaluations better than 200 x 1500 on the mean, held-out and on validation
         // (docs/training.md, "Constant optimization").
         if env_id.starts_with("Pendulum-") {
-            c.constant_optimization.episodes = 200;
+            c.constant_optimization.episodes = 400;
+            c.constant_optimization.evaluations = 750;
         }
         // MountainCar's policies can fail on one or two starts in a thousand (the car never
         // climbs out before the 999 steps end): 1000 validation episodes often show no
@@ -1172,7 +1174,7 @@ mod tests {
         ] {
             assert_eq!(SearchConfig::for_env(qualified), SearchConfig::for_env(plain));
         }
-        assert_eq!(SearchConfig::for_env("gym-0.15.4:Pendulum-v0").constant_optimization.episodes, 200);
+        assert_eq!(SearchConfig::for_env("gym-0.15.4:Pendulum-v0").constant_optimization.episodes, 400);
         assert_eq!(SearchConfig::for_env("InvertedPendulumSwingupBulletEnv-v0").constant_optimization.episodes, 50);
     }
 

@@ -315,7 +315,7 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         ),
         (
             vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &seed],
-            "config: train_seed: 18446744073709551610: 200 seeds from here pass 2^64 - 1",
+            "config: train_seed: 18446744073709551610: 400 seeds from here pass 2^64 - 1",
         ),
         (
             vec!["search", "--env", "Pendulum-v0", "--out", &out, "--config", &array],
