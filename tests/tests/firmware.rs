@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use dsp_codegen::{COptions, PolicyFile, emit_c};
-use dsp_runtime::{Op, Policy};
+use dsp_runtime::Policy;
 
 #[path = "../../examples/firmware-rust/src/plant.rs"]
 mod plant;
@@ -196,19 +196,22 @@ fn c_firmware_matches_the_host_runtime() {
     assert!(output.contains("episode steps "), "{output}");
 }
 
-/// The LunarLander policy calls sin, cos and exp: exact C links dsp-math's dsp_sinf, dsp_cosf
-/// and dsp_expf, and the device computes the host runtime's actions bit for bit.
+/// The LunarLander policy calls transcendental functions (today cos and exp): exact C links
+/// dsp-math's for each of them, and the device computes the host runtime's actions bit for bit.
 #[test]
 #[ignore = "needs qemu-system-arm, arm-none-eabi-gcc with newlib and make; .ci/run runs it"]
-fn c_firmware_with_sin_and_exp_matches_the_host_runtime() {
+fn c_firmware_with_transcendental_ops_matches_the_host_runtime() {
     let path = examples().join("policies/LunarLanderContinuous-v2.json");
     let policy = PolicyFile::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    let ops: Vec<Op> = policy.actions.iter().flat_map(|e| e.ops()).collect();
-    assert!(ops.contains(&Op::Sin) && ops.contains(&Op::Exp), "{ops:?}");
+    let mut functions: Vec<&str> =
+        policy.actions.iter().flat_map(|e| e.ops()).filter_map(dsp_math::export).map(|e| e.f32_symbol).collect();
+    functions.sort_unstable();
+    functions.dedup();
+    assert!(functions.len() >= 2, "the policy calls too few functions to test the linking: {functions:?}");
     let (_, symbols) = c_firmware("LunarLanderContinuous-v2.json");
     // The image calls dsp-math's functions, not newlib's (which differ from the runtime on
-    // these probes: `make MATH=platform` prints other bits for probe 3).
-    for f in ["dsp_sinf", "dsp_cosf", "dsp_expf"] {
+    // some inputs: `make MATH=platform` prints other bits for some probes).
+    for f in functions {
         assert!(symbols.lines().any(|l| l.ends_with(&format!(" T {f}"))), "{f} is not in the image");
     }
 }
