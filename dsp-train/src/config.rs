@@ -1175,6 +1175,7 @@ mod tests {
             assert_eq!(SearchConfig::for_env(qualified), SearchConfig::for_env(plain));
         }
         assert_eq!(SearchConfig::for_env("gym-0.15.4:Pendulum-v0").constant_optimization.episodes, 400);
+        assert_eq!(SearchConfig::for_env("gym-0.15.4:Pendulum-v0").constant_optimization.evaluations, 750);
         assert_eq!(SearchConfig::for_env("InvertedPendulumSwingupBulletEnv-v0").constant_optimization.episodes, 50);
     }
 

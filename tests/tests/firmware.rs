@@ -196,21 +196,27 @@ fn c_firmware_matches_the_host_runtime() {
     assert!(output.contains("episode steps "), "{output}");
 }
 
-/// The LunarLander policy calls transcendental functions (today cos and exp): exact C links
-/// dsp-math's for each of them, and the device computes the host runtime's actions bit for bit.
+/// The LunarLander policy calls transcendental functions: exact C links dsp-math's for each of
+/// them, and the device computes the host runtime's actions bit for bit. Two at least, so that
+/// the image links more than one of dsp-math's functions side by side.
 #[test]
 #[ignore = "needs qemu-system-arm, arm-none-eabi-gcc with newlib and make; .ci/run runs it"]
 fn c_firmware_with_transcendental_ops_matches_the_host_runtime() {
     let path = examples().join("policies/LunarLanderContinuous-v2.json");
     let policy = PolicyFile::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    let mut functions: Vec<&str> =
-        policy.actions.iter().flat_map(|e| e.ops()).filter_map(dsp_math::export).map(|e| e.f32_symbol).collect();
+    let mut functions: Vec<&str> = policy
+        .actions
+        .iter()
+        .flat_map(|action| action.ops())
+        .filter_map(dsp_math::export)
+        .map(|f| f.f32_symbol)
+        .collect();
     functions.sort_unstable();
     functions.dedup();
     assert!(functions.len() >= 2, "the policy calls too few functions to test the linking: {functions:?}");
     let (_, symbols) = c_firmware("LunarLanderContinuous-v2.json");
     // The image calls dsp-math's functions, not newlib's (which differ from the runtime on
-    // some inputs: `make MATH=platform` prints other bits for some probes).
+    // some inputs: with `make MATH=platform`, two of the eight probes print other bits).
     for f in functions {
         assert!(symbols.lines().any(|l| l.ends_with(&format!(" T {f}"))), "{f} is not in the image");
     }
