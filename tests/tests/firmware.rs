@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use dsp_codegen::{COptions, PolicyFile, emit_c};
+use dsp_codegen::{COptions, FloatType, PolicyFile, emit_c, report};
 use dsp_runtime::Policy;
 
 #[path = "../../examples/firmware-rust/src/plant.rs"]
@@ -204,15 +204,8 @@ fn c_firmware_matches_the_host_runtime() {
 fn c_firmware_with_transcendental_ops_matches_the_host_runtime() {
     let path = examples().join("policies/LunarLanderContinuous-v2.json");
     let policy = PolicyFile::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    let mut functions: Vec<&str> = policy
-        .actions
-        .iter()
-        .flat_map(|action| action.ops())
-        .filter_map(dsp_math::export)
-        .map(|f| f.f32_symbol)
-        .collect();
-    functions.sort_unstable();
-    functions.dedup();
+    // The functions `dsp-codegen --report` lists for the policy in f32, as the firmware runs it.
+    let functions = report(&policy, FloatType::F32).unwrap().math_functions;
     assert!(functions.len() >= 2, "the policy calls too few functions to test the linking: {functions:?}");
     let (_, symbols) = c_firmware("LunarLanderContinuous-v2.json");
     // The image calls dsp-math's functions, not newlib's (which differ from the runtime on
