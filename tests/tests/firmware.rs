@@ -209,7 +209,7 @@ fn c_firmware_with_transcendental_ops_matches_the_host_runtime() {
     assert!(functions.len() >= 2, "the policy calls too few functions to test the linking: {functions:?}");
     let (_, symbols) = c_firmware("LunarLanderContinuous-v2.json");
     // The image calls dsp-math's functions, not newlib's (which differ from the runtime on
-    // some inputs: with `make MATH=platform`, two of the eight probes print other bits).
+    // some inputs: with `make MATH=platform`, one of the eight probes prints other bits).
     for f in functions {
         assert!(symbols.lines().any(|l| l.ends_with(&format!(" T {f}"))), "{f} is not in the image");
     }
