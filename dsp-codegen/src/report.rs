@@ -53,9 +53,8 @@ pub struct Report {
 ///
 /// Measured by `dsp-math/scripts/flash-table.sh` (rustc 1.95.0, release profile,
 /// arm-none-eabi-gcc 12.2.1, -Os caller). A firmware that already links some of the same code
-/// (soft-double routines for printf, say) pays less: examples/firmware-c with the LunarLander
-/// policy (cos, sin) grows by 5,788 bytes over `--math platform` (newlib), against 12,542 here
-/// (docs/semantics.md).
+/// (soft-double routines for printf, say) pays less: docs/semantics.md ("Cost") has what the
+/// LunarLander policy adds to examples/firmware-c over `--math platform` (newlib).
 pub fn exact_math_flash(ops: &[Op], float: FloatType) -> u32 {
     let mask: usize = ops
         .iter()

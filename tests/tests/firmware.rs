@@ -208,8 +208,8 @@ fn c_firmware_with_transcendental_ops_matches_the_host_runtime() {
     let functions = report(&policy, FloatType::F32).unwrap().math_functions;
     assert!(functions.len() >= 2, "the policy calls too few functions to test the linking: {functions:?}");
     let (_, symbols) = c_firmware("LunarLanderContinuous-v2.json");
-    // The image calls dsp-math's functions, not newlib's (which differ from the runtime on
-    // some inputs: with `make MATH=platform`, one of the eight probes prints other bits).
+    // The image calls dsp-math's functions, not newlib's, which differ from the runtime on
+    // some inputs (docs/semantics.md gives the probes `make MATH=platform` prints otherwise).
     for f in functions {
         assert!(symbols.lines().any(|l| l.ends_with(&format!(" T {f}"))), "{f} is not in the image");
     }
