@@ -5,10 +5,13 @@ shipped anchor, fits that dimension's action by least squares on the observation
 then the best 1 to 6 chosen greedily), and runs each fit in closed loop: that dimension from the
 fit, clipped to the bounds, the others from the anchor. A dimension whose sparse fit keeps the
 anchor's return is a good first round (docs/anchoring.md, "BipedalWalker-v2: which dimension
-first").
+first"). With --gains each fit also runs scaled by each gain before the clip: an anchor that
+sits at its bounds acts like a saturated law, which a fit to its actions underestimates.
 
     python dsp-train/scripts/anchor_dimensions.py --env BipedalWalker-v3 \
         --anchor dsp-train/anchors/BipedalWalker-v2.json
+    python dsp-train/scripts/anchor_dimensions.py --anchor dsp-train/anchors/BipedalWalker-v2.json \
+        --dims 1 --gains 1,3,100
 
 Needs numpy and gymnasium[box2d]. Each episode runs in a fresh environment (docs/environments.md).
 """
@@ -60,8 +63,15 @@ def main():
     parser.add_argument("--anchor", required=True, help="a dsp-anchor-mlp/1 file")
     parser.add_argument("--episodes", type=int, default=10, help="anchor episodes recorded, and closed-loop episodes")
     parser.add_argument("--max-inputs", type=int, default=6, help="largest sparse fit")
+    parser.add_argument("--dims", default=None, help="action dimensions to fit, 1-based, e.g. 1,3 (default: all)")
+    parser.add_argument("--gains", default="1", help="factors the fit's output is scaled by before the clip, e.g. 1,3,100")
     args = parser.parse_args()
+    gains = [float(g) for g in args.gains.split(",")]
     anchor = AnchorPolicy(args.anchor)
+    dims = range(len(anchor.low)) if args.dims is None else [int(d) - 1 for d in args.dims.split(",")]
+    for dim in dims:
+        if not 0 <= dim < len(anchor.low):
+            sys.exit("--dims: the anchor has %d action dimensions, not %d" % (len(anchor.low), dim + 1))
     record = []
     returns = [episode(args.env, anchor, 3_000_000 + i, record=record) for i in range(args.episodes)]
     x = np.array([o for o, _ in record])
@@ -69,9 +79,14 @@ def main():
     print("%s: anchor %.1f over %d episodes, %d samples" % (args.env, np.mean(returns), len(returns), len(x)))
 
     def closed_loop(dim, fit):
-        return np.mean([episode(args.env, anchor, 1_000_000 + i, dim, fit) for i in range(args.episodes)])
+        """Closed-loop mean return of the fit at each gain, as text."""
+        means = [np.mean([episode(args.env, anchor, 1_000_000 + i, dim, lambda o, g=g: g * fit(o))
+                          for i in range(args.episodes)]) for g in gains]
+        if len(gains) == 1 and gains[0] == 1:
+            return "%.1f" % means[0]
+        return ", ".join("x%g: %.1f" % (g, m) for g, m in zip(gains, means))
 
-    for dim in range(actions.shape[1]):
+    for dim in dims:
         y = actions[:, dim]
         lo, hi = anchor.low[dim], anchor.high[dim]
         std = y.std() if y.std() > 0 else 1.0
@@ -82,7 +97,7 @@ def main():
 
         every = list(range(x.shape[1]))
         w = least_squares(x, y, every)
-        print("a%d: at a bound %.0f%% of steps; linear fit NRMSE %.3f, closed loop %.1f" % (
+        print("a%d: at a bound %.0f%% of steps; linear fit NRMSE %.3f, closed loop %s" % (
             dim + 1, 100 * np.mean(np.abs(y - (lo + hi) / 2) > 0.99 * (hi - lo) / 2), nrmse(every, w),
             closed_loop(dim, lambda o, w=w: np.append(o, 1.0) @ w)))
         chosen = []
@@ -92,7 +107,7 @@ def main():
             chosen.append(best[1])
             w = least_squares(x, y, chosen)
             terms = " ".join("%+.2f*s%d" % (c, k + 1) for c, k in zip(w[:-1], chosen))
-            print("    %d inputs: %s %+.2f  NRMSE %.3f, closed loop %.1f" % (
+            print("    %d inputs: %s %+.2f  NRMSE %.3f, closed loop %s" % (
                 len(chosen), terms, w[-1], best[0],
                 closed_loop(dim, lambda o, w=w, c=list(chosen): np.append(np.asarray(o)[c], 1.0) @ w)))
 
