@@ -57,21 +57,33 @@ def least_squares(x, y, columns):
     return w
 
 
+def comma_list(kind):
+    """An argparse type: a comma-separated list of kind, or a usage error naming the bad item."""
+    def parse(text):
+        try:
+            return [kind(item) for item in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError("%r is not a comma-separated list of %s" % (text, kind.__name__))
+    return parse
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="BipedalWalker-v3")
     parser.add_argument("--anchor", required=True, help="a dsp-anchor-mlp/1 file")
     parser.add_argument("--episodes", type=int, default=10, help="anchor episodes recorded, and closed-loop episodes")
     parser.add_argument("--max-inputs", type=int, default=6, help="largest sparse fit")
-    parser.add_argument("--dims", default=None, help="action dimensions to fit, 1-based, e.g. 1,3 (default: all)")
-    parser.add_argument("--gains", default="1", help="factors the fit's output is scaled by before the clip, e.g. 1,3,100")
+    parser.add_argument("--dims", type=comma_list(int), default=None,
+                        help="action dimensions to fit, 1-based, e.g. 1,3 (default: all)")
+    parser.add_argument("--gains", type=comma_list(float), default=[1.0],
+                        help="factors the fit's output is scaled by before the clip, e.g. 1,3,100")
     args = parser.parse_args()
-    gains = [float(g) for g in args.gains.split(",")]
+    gains = args.gains
     anchor = AnchorPolicy(args.anchor)
-    dims = range(len(anchor.low)) if args.dims is None else [int(d) - 1 for d in args.dims.split(",")]
+    dims = range(len(anchor.low)) if args.dims is None else [d - 1 for d in args.dims]
     for dim in dims:
         if not 0 <= dim < len(anchor.low):
-            sys.exit("--dims: the anchor has %d action dimensions, not %d" % (len(anchor.low), dim + 1))
+            parser.error("--dims: the anchor has %d action dimensions, not %d" % (len(anchor.low), dim + 1))
     record = []
     returns = [episode(args.env, anchor, 3_000_000 + i, record=record) for i in range(args.episodes)]
     x = np.array([o for o, _ in record])
