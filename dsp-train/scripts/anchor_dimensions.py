@@ -1,12 +1,14 @@
 """Which action dimension of an anchored search is easiest to make symbolic?
 
-For each dimension of a multi-action Gymnasium environment, this records episodes of the
-shipped anchor, fits that dimension's action by least squares on the observations (all of them,
-then the best 1 to 6 chosen greedily), and runs each fit in closed loop: that dimension from the
-fit, clipped to the bounds, the others from the anchor. A dimension whose sparse fit keeps the
-anchor's return is a good first round (docs/anchoring.md, "BipedalWalker-v2: which dimension
-first"). With --gains each fit also runs scaled by each gain before the clip: an anchor that
-sits at its bounds acts like a saturated law, which a fit to its actions underestimates.
+For each action dimension of a multi-action Gymnasium environment (or those --dims names), this
+records episodes of the shipped anchor, fits that dimension's action by least squares on the
+observations (all of them, then the best 1 to --max-inputs chosen greedily), and runs each fit
+in closed loop: that dimension from the fit, clipped to the bounds, the others from the anchor.
+A dimension whose sparse fit keeps the anchor's return is a good first round (docs/anchoring.md,
+"BipedalWalker-v2: which dimension first"). Each fit runs at each gain --gains lists (default
+1), its output scaled before the clip: an anchor that sits at its bounds acts like a saturated
+law, which a fit to its actions underestimates. --episodes sets both the anchor episodes the
+fits are made on and the closed-loop episodes they are scored on.
 
     python dsp-train/scripts/anchor_dimensions.py --env BipedalWalker-v3 \
         --anchor dsp-train/anchors/BipedalWalker-v2.json
@@ -58,12 +60,22 @@ def least_squares(x, y, columns):
 
 
 def comma_list(kind):
-    """An argparse type: a comma-separated list of kind, or a usage error naming the bad item."""
+    """An argparse type: a comma-separated list of finite values of kind, without repeats, or a
+    usage error naming the bad item."""
     def parse(text):
-        try:
-            return [kind(item) for item in text.split(",")]
-        except ValueError:
-            raise argparse.ArgumentTypeError("%r is not a comma-separated list of %s" % (text, kind.__name__))
+        values = []
+        for item in text.split(","):
+            try:
+                value = kind(item)
+            except ValueError:
+                value = None
+            if value is None or not np.isfinite(value):
+                raise argparse.ArgumentTypeError("%r in %r is not %s" % (
+                    item, text, "a whole number" if kind is int else "a finite number"))
+            if value in values:
+                raise argparse.ArgumentTypeError("%r in %r is given twice" % (item, text))
+            values.append(value)
+        return values
     return parse
 
 
@@ -83,7 +95,8 @@ def main():
     dims = range(len(anchor.low)) if args.dims is None else [d - 1 for d in args.dims]
     for dim in dims:
         if not 0 <= dim < len(anchor.low):
-            parser.error("--dims: the anchor has %d action dimensions, not %d" % (len(anchor.low), dim + 1))
+            parser.error("--dims: %d is not between 1 and %d, the anchor's action dimensions" % (
+                dim + 1, len(anchor.low)))
     record = []
     returns = [episode(args.env, anchor, 3_000_000 + i, record=record) for i in range(args.episodes)]
     x = np.array([o for o, _ in record])
