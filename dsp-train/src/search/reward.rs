@@ -149,7 +149,6 @@ impl Scorer for RewardFunction {
         let episodes = self.seeds.len();
         let n_obs = w.obs.len() / w.envs.len();
         let n_act = self.n_actions;
-        let mut next = vec![0.0; n_obs];
         w.returns.fill(0.0);
         for start in (0..episodes).step_by(w.envs.len()) {
             let lanes = w.envs.len().min(episodes - start);
@@ -170,8 +169,8 @@ impl Scorer for RewardFunction {
                     if w.done[k] {
                         continue;
                     }
-                    let s = w.envs[k].step(&w.actions[k * n_act..(k + 1) * n_act], &mut next);
-                    w.obs[k * n_obs..(k + 1) * n_obs].copy_from_slice(&next);
+                    let s =
+                        w.envs[k].step(&w.actions[k * n_act..(k + 1) * n_act], &mut w.obs[k * n_obs..(k + 1) * n_obs]);
                     let ret = &mut w.returns[start + k];
                     *ret += s.reward;
                     if s.done() {
