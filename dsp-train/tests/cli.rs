@@ -228,6 +228,35 @@ fn eval_takes_expressions_too() {
 }
 
 #[test]
+fn eval_writes_each_episode_as_a_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("episodes.csv");
+    let policy = ["eval", "--env", "CartPoleContinuous-v0", "--expr", "s1"];
+    let args =
+        [&policy[..], &["--episodes", "4", "--first-seed", "5", "--json", "--csv", csv.to_str().unwrap()]].concat();
+    let out = dsp_train(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let stats: serde_json::Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("seed,return,steps,terminated"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.iter().map(|r| r[0]).collect::<Vec<_>>(), ["5", "6", "7", "8"]);
+    let returns: Vec<f64> = rows.iter().map(|r| r[1].parse().unwrap()).collect();
+    // The rows are the episodes the statistics are of: their mean, summed in seed order.
+    assert_eq!((returns.iter().sum::<f64>() / 4.0).to_bits(), stats["mean"].as_f64().unwrap().to_bits());
+    for row in &rows {
+        // `a = s1` lets the pole fall: every episode ends early, one point per step.
+        assert_eq!(row[3], "true", "{text}");
+        assert_eq!(row[1].parse::<f64>().unwrap(), row[2].parse::<f64>().unwrap(), "{text}");
+    }
+    // A row is its seed's episode alone.
+    let one = dsp_train(&[&policy[..], &["--episodes", "1", "--first-seed", "6", "--json"]].concat());
+    let alone: serde_json::Value = serde_json::from_str(stdout(&one).trim()).unwrap();
+    assert_eq!(alone["mean"].as_f64().unwrap().to_bits(), returns[1].to_bits());
+}
+
+#[test]
 fn errors_are_one_line_with_a_non_zero_exit() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

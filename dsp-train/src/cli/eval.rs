@@ -62,6 +62,10 @@ pub struct EvalArgs {
     /// Print the statistics as JSON.
     #[arg(long)]
     json: bool,
+    /// Also write each episode as a CSV row: seed, return, steps, terminated (to find the
+    /// starts a policy loses).
+    #[arg(long)]
+    csv: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -132,8 +136,17 @@ pub fn eval(args: EvalArgs) -> CommandResult {
         return Err(format!("--episodes {}: must be 1 to {limit}", args.episodes).into());
     }
     dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes)?;
-    let stats: ReturnStats =
-        evaluate::evaluate(&policy, &registration, args.first_seed, args.episodes, args.precision.float())?;
+    let seeds: Vec<u64> = (0..args.episodes as u64).map(|i| args.first_seed + i).collect();
+    let episodes = evaluate::episodes(&policy, &registration, &seeds, args.precision.float())?;
+    let returns: Vec<f64> = episodes.iter().map(|e| e.total_reward).collect();
+    let stats = ReturnStats::of(&returns);
+    if let Some(path) = &args.csv {
+        let mut csv = String::from("seed,return,steps,terminated\n");
+        for (seed, e) in seeds.iter().zip(&episodes) {
+            csv.push_str(&format!("{seed},{:?},{},{}\n", e.total_reward, e.steps, e.terminated));
+        }
+        files::write_text(path, &csv)?;
+    }
     if args.json {
         let json = serde_json::json!({
             "env": registration.qualified_id(),
