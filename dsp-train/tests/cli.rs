@@ -314,6 +314,10 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             "--expr 1 \"s9\": at character 0: s9: the observation has 3 values",
         ),
         (vec!["eval", "missing.json"], "missing.json: No such file or directory"),
+        (
+            vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--csv", "no/such/dir/episodes.csv"],
+            "--csv no/such/dir/episodes.csv: no/such/dir is not a directory",
+        ),
         (vec!["search", "--resume", d.to_str().unwrap()], "config.json: No such file or directory"),
         // Counts and seeds beyond their limits, refused before anything is written.
         (

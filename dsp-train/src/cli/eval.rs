@@ -136,17 +136,17 @@ pub fn eval(args: EvalArgs) -> CommandResult {
         return Err(format!("--episodes {}: must be 1 to {limit}", args.episodes).into());
     }
     dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes)?;
+    if let Some(path) = &args.csv {
+        // Before the episodes run, which can take minutes: a directory that is not there.
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if !dir.is_dir() {
+            return Err(format!("--csv {}: {} is not a directory", path.display(), dir.display()).into());
+        }
+    }
     let seeds: Vec<u64> = (0..args.episodes as u64).map(|i| args.first_seed + i).collect();
     let episodes = evaluate::episodes(&policy, &registration, &seeds, args.precision.float())?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.total_reward).collect();
     let stats = ReturnStats::of(&returns);
-    if let Some(path) = &args.csv {
-        let mut csv = String::from("seed,return,steps,terminated\n");
-        for (seed, e) in seeds.iter().zip(&episodes) {
-            csv.push_str(&format!("{seed},{:?},{},{}\n", e.total_reward, e.steps, e.terminated));
-        }
-        files::write_text(path, &csv)?;
-    }
     if args.json {
         let json = serde_json::json!({
             "env": registration.qualified_id(),
@@ -171,6 +171,14 @@ pub fn eval(args: EvalArgs) -> CommandResult {
             stats.min,
             stats.max
         );
+    }
+    // After the statistics are printed, so that a failed write loses only the rows.
+    if let Some(path) = &args.csv {
+        let mut csv = String::from("seed,return,steps,terminated\n");
+        for (seed, e) in seeds.iter().zip(&episodes) {
+            csv.push_str(&format!("{seed},{:?},{},{}\n", e.total_reward, e.steps, e.terminated));
+        }
+        files::write_text(path, &csv)?;
     }
     Ok(Outcome::Done)
 }
