@@ -231,7 +231,7 @@ fn eval_takes_expressions_too() {
 fn eval_writes_each_episode_as_a_row() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("episodes.csv");
-    let policy = ["eval", "--env", "CartPoleContinuous-v0", "--expr", "s1"];
+    let policy = ["eval", "--env", "CartPoleContinuous-v0", "--expr", "s3"];
     let args =
         [&policy[..], &["--episodes", "4", "--first-seed", "5", "--json", "--csv", csv.to_str().unwrap()]].concat();
     let out = dsp_train(&args);
@@ -245,13 +245,16 @@ fn eval_writes_each_episode_as_a_row() {
     let returns: Vec<f64> = rows.iter().map(|r| r[1].parse().unwrap()).collect();
     // The rows are the episodes the statistics are of: their mean, summed in seed order.
     assert_eq!((returns.iter().sum::<f64>() / 4.0).to_bits(), stats["mean"].as_f64().unwrap().to_bits());
+    // Four different returns, so that a row in the wrong place would show.
+    assert!(returns.iter().enumerate().all(|(i, r)| !returns[..i].contains(r)), "{text}");
     for row in &rows {
-        // `a = s1` lets the pole fall: every episode ends early, one point per step.
+        // `a = s3` lets the pole fall: every episode ends early, one point per step.
         assert_eq!(row[3], "true", "{text}");
         assert_eq!(row[1].parse::<f64>().unwrap(), row[2].parse::<f64>().unwrap(), "{text}");
     }
     // A row is its seed's episode alone.
     let one = dsp_train(&[&policy[..], &["--episodes", "1", "--first-seed", "6", "--json"]].concat());
+    assert!(one.status.success(), "{}", stderr(&one));
     let alone: serde_json::Value = serde_json::from_str(stdout(&one).trim()).unwrap();
     assert_eq!(alone["mean"].as_f64().unwrap().to_bits(), returns[1].to_bits());
 }
@@ -316,8 +319,9 @@ fn errors_are_one_line_with_a_non_zero_exit() {
         (vec!["eval", "missing.json"], "missing.json: No such file or directory"),
         (
             vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--csv", "no/such/dir/episodes.csv"],
-            "--csv no/such/dir/episodes.csv: no/such/dir is not a directory",
+            "--csv no/such/dir/episodes.csv: no such directory no/such/dir",
         ),
+        (vec!["eval", "--env", "Pendulum-v0", "--expr", "s1", "--csv", "."], "--csv .: is a directory"),
         (vec!["search", "--resume", d.to_str().unwrap()], "config.json: No such file or directory"),
         // Counts and seeds beyond their limits, refused before anything is written.
         (

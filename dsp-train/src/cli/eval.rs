@@ -135,15 +135,17 @@ pub fn eval(args: EvalArgs) -> CommandResult {
     if args.episodes == 0 || args.episodes > limit {
         return Err(format!("--episodes {}: must be 1 to {limit}", args.episodes).into());
     }
-    dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes)?;
+    let seeds: Vec<u64> = dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes)?.collect();
     if let Some(path) = &args.csv {
-        // Before the episodes run, which can take minutes: a directory that is not there.
+        // Checked before the episodes run, which can take minutes, rather than when writing.
         let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if path.is_dir() {
+            return Err(format!("--csv {}: is a directory", path.display()).into());
+        }
         if !dir.is_dir() {
-            return Err(format!("--csv {}: {} is not a directory", path.display(), dir.display()).into());
+            return Err(format!("--csv {}: no such directory {}", path.display(), dir.display()).into());
         }
     }
-    let seeds: Vec<u64> = (0..args.episodes as u64).map(|i| args.first_seed + i).collect();
     let episodes = evaluate::episodes(&policy, &registration, &seeds, args.precision.float())?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.total_reward).collect();
     let stats = ReturnStats::of(&returns);
