@@ -392,6 +392,12 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", &out, "--step", "0"],
             "config: constant_optimization.step: 0: must be above 0 and at most 10",
         ),
+        // The output is checked before the fit, which can take minutes.
+        (
+            vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", "no/such/dir/policy.json"],
+            "--output no/such/dir/policy.json: no such directory no/such/dir",
+        ),
+        (vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", "."], "--output .: is a directory"),
     ];
     for (args, message) in cases {
         let o = dsp_train(&args);

@@ -137,14 +137,7 @@ pub fn eval(args: EvalArgs) -> CommandResult {
     }
     let seeds: Vec<u64> = dsp_train::config::seed_range("--first-seed", args.first_seed, args.episodes)?.collect();
     if let Some(path) = &args.csv {
-        // Checked before the episodes run, which can take minutes, rather than when writing.
-        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        if path.is_dir() {
-            return Err(format!("--csv {}: is a directory", path.display()).into());
-        }
-        if !dir.is_dir() {
-            return Err(format!("--csv {}: no such directory {}", path.display(), dir.display()).into());
-        }
+        files::check_output_path("--csv", path)?;
     }
     let episodes = evaluate::episodes(&policy, &registration, &seeds, args.precision.float())?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.total_reward).collect();

@@ -71,6 +71,20 @@ pub fn write_text(path: &Path, text: &str) -> Result<(), String> {
     write_bytes(path, text.as_bytes())
 }
 
+/// Whether `path`, given by `flag`, can be written later: not a directory, in one that exists.
+/// Commands that work for minutes before they write check their output first, so a mistyped
+/// path fails at once instead of after the work.
+pub fn check_output_path(flag: &str, path: &Path) -> Result<(), String> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if path.is_dir() {
+        return Err(format!("{flag} {}: is a directory", path.display()));
+    }
+    if !dir.is_dir() {
+        return Err(format!("{flag} {}: no such directory {}", path.display(), dir.display()));
+    }
+    Ok(())
+}
+
 /// The files and directories a search writes into its directory; `--force` removes these and
 /// nothing else.
 fn is_run_entry(name: &str) -> bool {

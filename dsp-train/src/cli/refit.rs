@@ -74,6 +74,7 @@ pub fn run(args: RefitArgs) -> CommandResult {
     }
     config.constant_optimization.enabled = true;
     config.validate().map_err(|e| format!("config: {e}"))?;
+    files::check_output_path("--output", &args.output)?;
     let pool = thread_pool(args.threads)?;
     let stop = StopRequest::install()?;
     let progress = StageProgress::new(&stop);
