@@ -71,7 +71,7 @@ pub fn write_text(path: &Path, text: &str) -> Result<(), String> {
     write_bytes(path, text.as_bytes())
 }
 
-/// Whether `path`, given by `flag`, can be written later: not a directory, in one that exists.
+/// Checks that `path`, given by `flag`, can be written later: not a directory, in one that exists.
 /// Commands that work for minutes before they write check their output first, so a mistyped
 /// path fails at once instead of after the work.
 pub fn check_output_path(flag: &str, path: &Path) -> Result<(), String> {
