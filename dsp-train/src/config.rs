@@ -214,6 +214,14 @@ pub struct ConstantOptimization {
     /// fingerprints.
     #[serde(skip_serializing_if = "ConstantOptimization::is_default_step")]
     pub step: f64,
+    /// In a multi-action search, whether each round but the last fits its expression's
+    /// constants within the round's frame (the dimensions before it as fitted, the anchor
+    /// after) before the next round starts, on these episodes and this budget, kept on the same
+    /// terms as the final fit. The later rounds then search against the fitted dimensions,
+    /// closer to the policy the final fit makes. Off by default; not written when off, so that
+    /// configurations recorded before it existed keep their fingerprints.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub each_round: bool,
 }
 
 impl ConstantOptimization {
@@ -392,7 +400,14 @@ impl Default for LibraryConfig {
 
 impl Default for ConstantOptimization {
     fn default() -> Self {
-        ConstantOptimization { enabled: true, episodes: 50, evaluations: 1500, candidates: 1, step: Self::DEFAULT_STEP }
+        ConstantOptimization {
+            enabled: true,
+            episodes: 50,
+            evaluations: 1500,
+            candidates: 1,
+            step: Self::DEFAULT_STEP,
+            each_round: false,
+        }
     }
 }
 
@@ -1117,7 +1132,8 @@ const KEYED_BY_DIMENSION: &[&str] = &["anchoring.fixed", "anchoring.budgets"];
 
 /// Fields not serialized at their default, so that configurations recorded before they existed
 /// keep their fingerprints: `base` lacks them then, and a file may still set them.
-const UNSERIALIZED_AT_DEFAULT: &[&str] = &["rescore", "constant_optimization.step", "stall.dims"];
+const UNSERIALIZED_AT_DEFAULT: &[&str] =
+    &["rescore", "constant_optimization.step", "constant_optimization.each_round", "stall.dims"];
 
 /// Recursively replaces fields of `base` with those of `patch`, rejecting keys `base` lacks
 /// (but for [`UNSERIALIZED_AT_DEFAULT`]).
@@ -1179,8 +1195,9 @@ mod tests {
         assert_eq!(SearchConfig::for_env("InvertedPendulumSwingupBulletEnv-v0").constant_optimization.episodes, 50);
     }
 
-    /// A recorded configuration is fingerprinted (a resume must match it): the step is written
-    /// only when it is not the default, so runs recorded before it existed still resume.
+    /// A recorded configuration is fingerprinted (a resume must match it): the step and
+    /// `each_round` are written only when not at their defaults, so runs recorded before they
+    /// existed still resume.
     #[test]
     fn fields_left_unserialized_at_their_default_are_still_read_from_a_file() {
         let default = serde_json::to_value(SearchConfig::default()).unwrap();
@@ -1190,6 +1207,11 @@ mod tests {
         let written = serde_json::to_value(&config).unwrap();
         assert_eq!(written["constant_optimization"]["step"], 0.05);
         assert_eq!(SearchConfig::default().merge_json(&written.to_string()).unwrap(), config);
+        // So is `each_round` when off.
+        assert!(default["constant_optimization"].get("each_round").is_none(), "{default}");
+        let each = SearchConfig::default().merge_json(r#"{"constant_optimization": {"each_round": true}}"#).unwrap();
+        assert!(each.constant_optimization.each_round);
+        assert_eq!(serde_json::to_value(&each).unwrap()["constant_optimization"]["each_round"], true);
         // A stall rule already on, without dimensions, takes them from a file.
         let stalled = SearchConfig::default().merge_json(r#"{"stall": {"window": 100, "min_return": 1}}"#).unwrap();
         let limited = stalled.merge_json(r#"{"stall": {"dims": [1]}}"#).unwrap();
@@ -1197,7 +1219,7 @@ mod tests {
         let e = SearchConfig::default().merge_json(r#"{"constant_optimization": {"steps": 1}}"#).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "constant_optimization.steps: unknown key; known keys here: enabled, episodes, evaluations, candidates, step"
+            "constant_optimization.steps: unknown key; known keys here: enabled, episodes, evaluations, candidates, step, each_round"
         );
     }
 

@@ -125,13 +125,22 @@ fn is_twice(expr: &dsp_codegen::Expr, dim: usize) -> bool {
     })
 }
 
-/// Checks each round as the search loop reports it.
-struct Rounds2 {
-    /// The held-out mean of each round's hybrid.
-    heldout: Vec<f64>,
+/// Keeps what the rounds report, and checks each round's frame: the expressions the rounds
+/// before it ended with, the anchor for the rest.
+#[derive(Default)]
+struct Recorder {
+    results: Vec<RoundResult>,
+    records: Vec<RoundRecord>,
 }
 
-impl Observer for Rounds2 {
+impl Recorder {
+    /// The held-out mean of each round's hybrid.
+    fn heldout(&self) -> Vec<f64> {
+        self.results.iter().map(|r| r.heldout.mean).collect()
+    }
+}
+
+impl Observer for Recorder {
     fn iteration(&self, _: &RunState, _: &Library) {}
     fn checkpoint(&self, _: &RunState) {}
     fn should_stop(&self) -> bool {
@@ -139,14 +148,12 @@ impl Observer for Rounds2 {
     }
 }
 
-impl Host for Rounds2 {
+impl Host for Recorder {
     fn round_started(&mut self, k: usize, _rounds: usize, search: &Search, _states: &[RunState]) {
-        // The frame: earlier rounds' expressions, the anchor after.
         for (d, source) in search.frame.sources.iter().enumerate() {
-            if d < search.dim {
-                assert!(matches!(source, Source::Expr(_)), "round {k}: dimension {d} should be fixed");
-            } else {
-                assert_eq!(*source, Source::Anchor);
+            match self.results.iter().find(|r| r.dim == d) {
+                Some(earlier) => assert_eq!(*source, Source::Expr(earlier.expr.clone()), "round {k}, dimension {d}"),
+                None => assert_eq!(*source, Source::Anchor, "round {k}, dimension {d}"),
             }
         }
     }
@@ -160,15 +167,9 @@ impl Host for Rounds2 {
     }
 
     fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError> {
-        let k = records.len() - 1;
-        assert!(
-            is_twice(&result.expr, result.dim),
-            "round {k}: found a{} = {}",
-            result.dim + 1,
-            dsp_codegen::infix::print(&result.expr)
-        );
-        assert_eq!(records[k].prefix, result.expr.prefix_strings());
-        self.heldout.push(result.heldout.mean);
+        assert_eq!(records.last().unwrap().prefix, result.expr.prefix_strings());
+        self.results.push(result.clone());
+        self.records = records.to_vec();
         Ok(())
     }
 }
@@ -186,10 +187,14 @@ fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
     assert!(anchor_only.mean < -1e-3, "the anchor is not optimal: {}", anchor_only.mean);
 
     let rounds = Rounds { registration, spec, config, plan, remote: None };
-    let mut host = Rounds2 { heldout: Vec::new() };
+    let mut host = Recorder::default();
     let Outcome::Finished(finished) = rounds.run(Vec::new(), &mut host).unwrap() else {
         panic!("two symbolic rounds end in a finished policy");
     };
+    for (k, r) in host.results.iter().enumerate() {
+        let found = dsp_codegen::infix::print(&r.expr);
+        assert!(is_twice(&r.expr, r.dim), "round {k}: found a{} = {found}", r.dim + 1);
+    }
     assert_eq!(finished.policy.actions.len(), 2);
     for (d, e) in finished.policy.actions.iter().enumerate() {
         assert!(is_twice(e, d), "final a{} = {}", d + 1, dsp_codegen::infix::print(e));
@@ -197,7 +202,7 @@ fn two_rounds_find_the_known_optimum_dimension_by_dimension() {
     // The optimum, exactly: x - 0.5 * (2 x) is 0 in floating point.
     assert_eq!(finished.heldout_after.mean, 0.0);
     // Each round improves on the last hybrid: anchor, then one expression, then two.
-    let heldout = host.heldout;
+    let heldout = host.heldout();
     assert_eq!(heldout.len(), 2);
     assert!(heldout[0] > anchor_only.mean, "{heldout:?} vs anchor {}", anchor_only.mean);
     assert_eq!(heldout[1], 0.0);
@@ -324,12 +329,13 @@ fn warm_rounds_find_the_known_optimum_too() {
     let anchoring = AnchoringConfig { anchor: "file".into(), ..AnchoringConfig::default() };
     let plan = Plan::new(&spec, &anchoring, Some(anchor())).unwrap();
     let rounds = Rounds { registration: registration(), spec, config, plan, remote: None };
-    let mut host = Rounds2 { heldout: Vec::new() };
+    let mut host = Recorder::default();
     let Outcome::Finished(finished) = rounds.run(Vec::new(), &mut host).unwrap() else {
         panic!("two symbolic rounds end in a finished policy");
     };
     assert_eq!(finished.heldout_after.mean, 0.0);
-    assert_eq!(host.heldout.len(), 2);
+    assert_eq!(host.results.len(), 2);
+    assert!(host.results.iter().all(|r| is_twice(&r.expr, r.dim)));
 }
 
 /// Records, per round, the dimension searched and how many iterations each restart ran.
@@ -423,6 +429,7 @@ fn a_stall_rule_for_some_dimensions_applies_in_their_rounds_only() {
         heldout: Default::default(),
         validation: None,
         wall_seconds: 0.0,
+        constant_fit: None,
     };
     let second = rounds.round(1, &[record]).unwrap();
     assert_eq!((second.dim, second.config.stall.clone()), (0, None));
@@ -446,4 +453,53 @@ fn a_stall_rule_for_some_dimensions_applies_in_their_rounds_only() {
         refused(vec![1], &mut config),
         ("stall.dims".into(), "dimension 1: it is fixed, so it is not searched".into())
     );
+}
+
+/// With `constant_optimization.each_round`, a round's expression has its constants fitted
+/// within the round's frame before the next round, which then searches against the fitted one.
+/// The library (`mul` and the constant 1.5) cannot write the optimal gain 2, so the fit has
+/// something to gain in the first round; the last round's constants are left to the final fit.
+#[test]
+fn each_round_fits_its_expression_before_the_next_round_searches() {
+    let mut config = config();
+    config.library.ops = vec!["mul".into()];
+    config.library.constants = vec![1.5];
+    config.budget = 1000;
+    config.anchoring.anchor = "file".into();
+    config.constant_optimization.each_round = true;
+    config.validation.episodes = 50;
+    let spec = Toy::new().spec.clone();
+    config.validate_for(&spec, true).unwrap();
+    let plan = Plan::new(&spec, &config.anchoring, Some(anchor())).unwrap();
+    let rounds = Rounds { registration: registration(), spec, config, plan, remote: None };
+    let mut host = Recorder::default();
+    let Outcome::Finished(finished) = rounds.run(Vec::new(), &mut host).unwrap() else {
+        panic!("two symbolic rounds end in a finished policy");
+    };
+    let (first, records) = (&host.results[0], &host.records);
+    let fit = records[0].constant_fit.as_ref().expect("the first round's fit is recorded");
+    assert!(fit.improved, "{fit:?}");
+    assert!(fit.train_reward_after > fit.train_reward_before && fit.validation_after > fit.validation_before);
+    assert_eq!(fit.episodes, 8);
+    assert!(fit.evaluations > 0 && fit.evaluations <= 200 + 20, "{} evaluations", fit.evaluations);
+    // The record holds the fitted expression, which is not the one found, and its hybrid's
+    // held-out mean; the found one's hybrid does worse.
+    assert_eq!(records[0].prefix, first.expr.prefix_strings());
+    assert_ne!(records[0].expr, fit.found);
+    assert_eq!(fit.found, dsp_codegen::infix::print(&rounds.round(0, &[]).unwrap().library.expr(&first.found.tokens)));
+    let mut as_found = first.hybrid.clone();
+    as_found.sources[0] = Source::Expr(dsp_codegen::infix::parse(&fit.found, 2).unwrap());
+    let found_heldout = evaluate_hybrid(&as_found, &registration(), 0, 50, None).unwrap().mean;
+    assert!(first.heldout.mean > found_heldout, "{} vs {found_heldout}", first.heldout.mean);
+    // A resumed search's frame, from the records alone, is the same to the bit.
+    let resumed = rounds.round(1, &records[..1]).unwrap();
+    assert_eq!(resumed.frame.sources[0], Source::Expr(first.expr.clone()));
+    // The last round is fitted with the first in the final steps, not alone.
+    assert!(records[1].constant_fit.is_none());
+    assert!(finished.optimization.is_some());
+    // A record without a fit writes no `constant_fit`, as records did before it existed.
+    let json = serde_json::to_value(&records[1]).unwrap();
+    assert!(json.get("constant_fit").is_none(), "{json}");
+    let back: RoundRecord = serde_json::from_value(serde_json::to_value(&records[0]).unwrap()).unwrap();
+    assert_eq!(back, records[0]);
 }

@@ -628,8 +628,12 @@ impl Observer for CliHost {
     fn stage(&self, stage: Stage) {
         match &self.stages {
             Some(s) => s.stage(stage),
-            // A round's validation, before the final steps' display exists.
-            None => tell!("{}", super::progress::describe(stage)),
+            // A round's validation and constant fit, before the final steps' display exists:
+            // the fit once as it starts, not after every CMA-ES generation.
+            None => match stage {
+                Stage::ConstantOptimization { evaluations, .. } if evaluations > 0 => {}
+                _ => tell!("{}", super::progress::describe(stage)),
+            },
         }
     }
 }
@@ -683,6 +687,21 @@ impl Host for CliHost {
 
     fn round_recorded(&mut self, records: &[RoundRecord], result: &RoundResult) -> Result<(), SearchError> {
         let Some(record) = records.last() else { return Ok(()) };
+        if let Some(f) = &record.constant_fit {
+            say!(
+                "round {}/{}: a{} = {} fitted: {:.3} -> {:.3} on {} episodes, validation {:.3} -> {:.3}, {}",
+                record.round,
+                self.rounds,
+                record.dim,
+                f.found,
+                f.train_reward_before,
+                f.train_reward_after,
+                f.episodes,
+                f.validation_before,
+                f.validation_after,
+                if f.improved { "kept" } else { "not kept" }
+            );
+        }
         if self.rounds > 1 {
             say!(
                 "round {}/{}: a{} = {}  train {:.3}  held-out {:.3} (std {:.3}) for {}",

@@ -51,6 +51,34 @@ pub struct RoundRecord {
     pub validation: Option<RoundValidation>,
     /// Wall time of the round in this process (a resumed round counts the last session).
     pub wall_seconds: f64,
+    /// The constant fit of the chosen expression within the round's frame, with
+    /// `constant_optimization.each_round` (absent without one): `expr` is the fitted expression
+    /// when it was kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub constant_fit: Option<RoundFit>,
+}
+
+/// A round's constant fit ([`super::Search::fit_in_frame`]): the chosen expression's constants
+/// fitted with the other dimensions as the round had them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoundFit {
+    /// The expression as the round's validation chose it, readable.
+    pub found: String,
+    /// Fitting episodes per objective evaluation (`constant_optimization.episodes`).
+    pub episodes: usize,
+    /// Objective evaluations CMA-ES spent.
+    pub evaluations: usize,
+    /// The hybrid's mean return on the fitting episodes with the expression as found.
+    pub train_reward_before: f64,
+    /// The same with the fitted constants.
+    pub train_reward_after: f64,
+    /// The hybrid's validation mean with the expression as found.
+    pub validation_before: f64,
+    /// The same with the fitted constants.
+    pub validation_after: f64,
+    /// Whether the fitted expression ends the round: better on both sets of episodes.
+    pub improved: bool,
 }
 
 /// The validation that chose a round's expression ([`super::validation`]).
@@ -295,6 +323,7 @@ mod tests {
             policy: String::new(),
             heldout: Evaluation::default(),
             wall_seconds: 0.0,
+            constant_fit: None,
         };
         let after = plan.after(std::slice::from_ref(&record)).unwrap();
         assert_eq!(after.sources, [Source::Zero, Source::Expr(expr)]);

@@ -123,7 +123,8 @@ impl SumForm {
 /// The outcome of constant optimization.
 #[derive(Clone, Debug)]
 pub struct Optimized {
-    /// Every action's expression after optimization (the original ones if nothing improved).
+    /// The expressions after optimization, in the order given (the original ones if nothing
+    /// improved).
     pub exprs: Vec<Expr>,
     /// Mean return on the optimization episodes before and after.
     pub before: f64,
@@ -159,46 +160,55 @@ pub fn mean_return_on(
     seeds: &[u64],
     remote: Option<&dyn Remote>,
 ) -> f64 {
-    match hybrid_returns(std::slice::from_ref(&Hybrid::of_policy(policy)), registration, seeds, remote) {
+    hybrid_mean_return_on(&Hybrid::of_policy(policy), registration, seeds, remote)
+}
+
+/// [`mean_return_on`] for a hybrid policy: some dimensions may come from the anchor.
+pub fn hybrid_mean_return_on(
+    hybrid: &Hybrid,
+    registration: &Registration,
+    seeds: &[u64],
+    remote: Option<&dyn Remote>,
+) -> f64 {
+    match hybrid_returns(std::slice::from_ref(hybrid), registration, seeds, remote) {
         Ok(returns) => returns[0].iter().sum::<f64>() / seeds.len() as f64,
         Err(_) => f64::NEG_INFINITY,
     }
 }
 
-/// Fits the constants of the actions `dims` of `policy` together to maximize `score` (the mean
-/// return over the fitting episodes, [`mean_return_on`]): one CMA-ES run over all their
-/// parameters, since in a multi-action policy the dimensions interact, and the ones found
-/// early were fitted against the anchor, not against each other. A generation's candidates
-/// are scored concurrently (the same figures as one at a time: CMA-ES ranks them after all are
-/// scored), so `score` may spread their episodes over threads and processes. CMA-ES starts
-/// with the relative step `step` (`ConstantOptimization::step`). After every
-/// CMA-ES generation `progress` gets the objective evaluations done and returns whether to go
-/// on; `None` if it said stop.
+/// Fits the constants of `exprs` together to maximize `score` (the mean return over the fitting
+/// episodes of the policy they are part of, e.g. [`mean_return_on`]): one CMA-ES run over all
+/// their parameters, since in a multi-action policy the dimensions interact, and the ones found
+/// early were fitted against the anchor, not against each other. A generation's candidates are
+/// scored concurrently (the same figures as one at a time: CMA-ES ranks them after all are
+/// scored), so `score` may spread their episodes over threads and processes. CMA-ES starts with
+/// the relative step `step` (`ConstantOptimization::step`). After every CMA-ES generation
+/// `progress` gets the objective evaluations done and returns whether to go on; `None` if it
+/// said stop.
 pub fn optimize(
-    policy: &PolicyFile,
-    dims: &[usize],
-    score: &(dyn Fn(&PolicyFile) -> f64 + Sync),
+    exprs: &[Expr],
+    n_inputs: usize,
+    score: &(dyn Fn(&[Expr]) -> f64 + Sync),
     evaluations: usize,
     step: f64,
     seed: u64,
     progress: &dyn Fn(usize) -> bool,
 ) -> Result<Option<Optimized>, EvalError> {
-    let forms: Vec<SumForm> = dims.iter().map(|&d| SumForm::of(&policy.actions[d])).collect();
+    let forms: Vec<SumForm> = exprs.iter().map(SumForm::of).collect();
     let widths: Vec<usize> = forms.iter().map(|f| f.initial().len()).collect();
-    let n_inputs = policy.observation_size;
-    let build = |params: &[f64]| -> Option<PolicyFile> {
-        let mut candidate = policy.clone();
+    let build = |params: &[f64]| -> Option<Vec<Expr>> {
         let mut at = 0;
-        for ((form, &width), &dim) in forms.iter().zip(&widths).zip(dims) {
-            candidate.actions[dim] = form.build(&params[at..at + width], n_inputs)?;
+        let mut built = Vec::with_capacity(forms.len());
+        for (form, &width) in forms.iter().zip(&widths) {
+            built.push(form.build(&params[at..at + width], n_inputs)?);
             at += width;
         }
-        Some(candidate)
+        Some(built)
     };
-    let before = score(policy);
+    let before = score(exprs);
     let start: Vec<f64> = forms.iter().flat_map(|f| f.initial()).collect();
     let unchanged =
-        |evaluations| Optimized { exprs: policy.actions.clone(), before, after: before, evaluations, improved: false };
+        |evaluations| Optimized { exprs: exprs.to_vec(), before, after: before, evaluations, improved: false };
     if start.is_empty() {
         return Ok(Some(unchanged(0)));
     }
@@ -237,7 +247,7 @@ pub fn optimize(
         Some(best) => {
             let after = score(&best);
             if after > before {
-                Optimized { exprs: best.actions, before, after, evaluations: evaluations_done, improved: true }
+                Optimized { exprs: best, before, after, evaluations: evaluations_done, improved: true }
             } else {
                 unchanged(evaluations_done)
             }

@@ -34,6 +34,8 @@ use reward::RewardFunction;
 use run::{Observer, RewardCache, RunState, Scored, Stage};
 use validation::Validated;
 
+pub use anchoring::RoundFit;
+
 /// Why a search cannot start or go on.
 #[derive(Debug, thiserror::Error)]
 pub enum SearchError {
@@ -437,12 +439,32 @@ impl Search {
 
     /// The expression this round ends with, chosen on validation episodes
     /// ([`Search::validate`]), and the held-out return of the hybrid it completes (expressions
-    /// found so far, the anchor for the rest).
-    pub fn round_result(&self, states: &[RunState], observer: &dyn Observer) -> Result<RoundResult, SearchError> {
+    /// found so far, the anchor for the rest). With `fit`, the chosen expression's constants are
+    /// fitted within the round's frame first ([`Search::fit_in_frame`]), and the fitted one ends
+    /// the round if it does better on the fitting and the validation episodes. `None` if the
+    /// observer stopped the fit (nothing is half done: a second call redoes it all).
+    pub fn round_result(
+        &self,
+        states: &[RunState],
+        fit: bool,
+        observer: &dyn Observer,
+    ) -> Result<Option<RoundResult>, SearchError> {
         let validated = self.validate(states, observer)?;
         let chosen = validated.chosen();
         let found = Scored { tokens: chosen.tokens.clone(), reward: chosen.train_reward };
-        let hybrid = self.hybrid(&found.tokens);
+        let mut expr = self.library.expr(&found.tokens);
+        let mut constant_fit = None;
+        if fit {
+            let Some((record, fitted)) = self.fit_in_frame(&expr, chosen.validation, observer)? else {
+                return Ok(None);
+            };
+            if let Some(fitted) = fitted {
+                expr = fitted;
+            }
+            constant_fit = Some(record);
+        }
+        let mut hybrid = self.frame.clone();
+        hybrid.sources[self.dim] = Source::Expr(expr.clone());
         let c = &self.config;
         let heldout = evaluate_hybrid(
             &hybrid,
@@ -451,15 +473,49 @@ impl Search {
             c.evaluation.episodes,
             self.remote(),
         )?;
-        Ok(RoundResult {
+        Ok(Some(RoundResult {
             dim: self.dim,
             restart: chosen.restart,
-            expr: self.library.expr(&found.tokens),
+            expr,
             found,
             hybrid,
             heldout,
             validated,
-        })
+            constant_fit,
+        }))
+    }
+
+    /// The constants of the round's expression `found` (validation mean `validation`) fitted
+    /// within the round's frame, the other dimensions as they are: as the final constant fit
+    /// does ([`Search::fit_constants`]), on the same episodes and budget, for this dimension
+    /// alone: its record, and the fitted expression if it was kept. `None` if the observer
+    /// stopped it.
+    pub fn fit_in_frame(
+        &self,
+        found: &dsp_codegen::Expr,
+        validation: f64,
+        observer: &dyn Observer,
+    ) -> Result<Option<(RoundFit, Option<dsp_codegen::Expr>)>, SearchError> {
+        let policy_of = |exprs: &[dsp_codegen::Expr]| {
+            let mut h = self.frame.clone();
+            h.sources[self.dim] = Source::Expr(exprs[0].clone());
+            h
+        };
+        let Some(fit) = self.fit_within(std::slice::from_ref(found), &policy_of, validation, 0, 1, observer)? else {
+            return Ok(None);
+        };
+        let o = &fit.optimized;
+        let record = RoundFit {
+            found: dsp_codegen::infix::print(found),
+            episodes: self.config.constant_optimization.episodes,
+            evaluations: o.evaluations,
+            train_reward_before: o.before,
+            train_reward_after: o.after,
+            validation_before: fit.validation.0,
+            validation_after: fit.validation.1,
+            improved: o.improved,
+        };
+        Ok(Some((record, o.improved.then(|| o.exprs[0].clone()))))
     }
 
     /// Constant optimization (if enabled) and held-out evaluation of the best expression, which
@@ -640,6 +696,26 @@ impl Search {
         of: usize,
         observer: &dyn Observer,
     ) -> Result<Option<Fit>, SearchError> {
+        let policy_of = |exprs: &[dsp_codegen::Expr]| {
+            let mut p = found.clone();
+            p.actions = exprs.to_vec();
+            Hybrid::of_policy(&p)
+        };
+        self.fit_within(&found.actions, &policy_of, validation, n, of, observer)
+    }
+
+    /// The constants of `found` fitted in the policy `policy_of` makes of them (all of a
+    /// policy's actions, or the searched one within the round's frame), as [`Search::fit_constants`]
+    /// describes.
+    fn fit_within(
+        &self,
+        found: &[dsp_codegen::Expr],
+        policy_of: &(dyn Fn(&[dsp_codegen::Expr]) -> Hybrid + Sync),
+        validation: f64,
+        n: usize,
+        of: usize,
+        observer: &dyn Observer,
+    ) -> Result<Option<Fit>, SearchError> {
         // Constants are fitted on the simplified expressions (like terms collected, so each
         // coefficient is one parameter), all dimensions at once, on more episodes than
         // training used; the result counts only if it does better on those episodes and on
@@ -647,16 +723,18 @@ impl Search {
         // on: MountainCar lost 1.6 held-out points that way before this check).
         let c = &self.config;
         let seeds: Vec<u64> = (0..c.constant_optimization.episodes as u64).map(|i| c.train_seed + i).collect();
-        let found_score = constants::mean_return_on(found, &self.registration, &seeds, self.remote());
-        let mut start = found.clone();
+        let score = |exprs: &[dsp_codegen::Expr]| {
+            constants::hybrid_mean_return_on(&policy_of(exprs), &self.registration, &seeds, self.remote())
+        };
+        let found_score = score(found);
+        let mut start = found.to_vec();
         let mut simplified = Vec::new();
         if self.library.simplifies() {
-            for e in &mut start.actions {
+            for e in &mut start {
                 *e = simplify::simplify(e);
                 simplified.push(dsp_codegen::infix::print(e));
             }
         }
-        let dims: Vec<usize> = (0..start.actions.len()).collect();
         let evaluations = c.constant_optimization.evaluations;
         if observer.should_stop() {
             return Ok(None);
@@ -668,15 +746,14 @@ impl Search {
             observer.stage(stage(done));
             !observer.should_stop()
         };
-        let score = |p: &PolicyFile| constants::mean_return_on(p, &self.registration, &seeds, self.remote());
-        let result =
-            constants::optimize(&start, &dims, &score, evaluations, c.constant_optimization.step, c.seed, &progress)?;
+        let (n_inputs, step) = (self.spec.observation_size, c.constant_optimization.step);
+        let result = constants::optimize(&start, n_inputs, &score, evaluations, step, c.seed, &progress)?;
         let Some(result) = result else { return Ok(None) };
         let v = &c.validation;
         observer.stage(Stage::Validation { episodes: v.episodes });
-        let mut candidate = found.clone();
-        candidate.actions = result.exprs.clone();
-        let after = self.validation_mean(&candidate)?;
+        let after =
+            evaluate_hybrid(&policy_of(&result.exprs), &self.registration, v.first_seed, v.episodes, self.remote())?
+                .mean;
         let improved = result.after > found_score && after > validation;
         Ok(Some(Fit {
             optimized: constants::Optimized { before: found_score, improved, ..result },
@@ -784,7 +861,8 @@ pub struct RoundResult {
     pub restart: usize,
     /// The best expression, in library tokens, with its training reward.
     pub found: Scored,
-    /// The same expression as dsp-codegen's `Expr`.
+    /// The expression the round ends with, as dsp-codegen's `Expr`: `found`, or its fitted
+    /// form (`constant_fit`).
     pub expr: dsp_codegen::Expr,
     /// The policy after the round: expressions so far, anchor for the rest.
     pub hybrid: Hybrid,
@@ -792,6 +870,9 @@ pub struct RoundResult {
     pub heldout: ReturnStats,
     /// The round's finalists on the validation episodes, and the choice among them.
     pub validated: Validated,
+    /// The constant fit of the chosen expression within the round's frame, if the round had one
+    /// (`constant_optimization.each_round`); `expr` is the fitted one when it was kept.
+    pub constant_fit: Option<RoundFit>,
 }
 
 /// The result of a finished search.

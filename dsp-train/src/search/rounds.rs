@@ -142,7 +142,13 @@ impl Rounds {
             if k == records.len() || advanced {
                 records.truncate(k);
                 // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
-                let result = search.round_result(&states, &*host)?;
+                // With `each_round`, every round but the last fits its expression's constants;
+                // the last one's are fitted with all the others' in the final steps.
+                let co = &self.config.constant_optimization;
+                let fit = co.enabled && co.each_round && k + 1 < n;
+                let Some(result) = search.round_result(&states, fit, &*host)? else {
+                    return Ok(stopped(k, &search, Some(best)));
+                };
                 records.push(RoundRecord {
                     round: k + 1,
                     dim: search.dim + 1,
@@ -154,6 +160,7 @@ impl Rounds {
                     heldout: evaluation_of(&result.heldout, &self.config),
                     validation: Some(RoundValidation::of(&result.validated)),
                     wall_seconds: tenths(spent_before + started.elapsed().as_secs_f64()),
+                    constant_fit: result.constant_fit.clone(),
                 });
                 host.round_recorded(&records, &result)?;
                 host.front(k, &search.front_file(k + 1, &result.validated, None))?;
