@@ -398,6 +398,12 @@ fn errors_are_one_line_with_a_non_zero_exit() {
             "--output no/such/dir/policy.json: no such directory no/such/dir",
         ),
         (vec!["refit", "--env", "Pendulum-v0", "--expr", "s1", "-o", "."], "--output .: is a directory"),
+        // So is the phase portrait's, before the grid is simulated.
+        (
+            vec!["stability", "--env", "Pendulum-v0", "--expr", "s1", "--portrait", "no/such/dir/p.png"],
+            "--portrait no/such/dir/p.png: no such directory no/such/dir",
+        ),
+        (vec!["stability", "--env", "Pendulum-v0", "--expr", "s1", "--portrait", "."], "--portrait .: is a directory"),
     ];
     for (args, message) in cases {
         let o = dsp_train(&args);

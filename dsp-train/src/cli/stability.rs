@@ -25,12 +25,16 @@ pub struct StabilityArgs {
 pub fn run(args: StabilityArgs) -> CommandResult {
     use dsp_train::stability::{Eigenvalue, Linearization, Verdict, analyze, phase_portrait};
     let (policy, env_id) = args.source.load()?;
+    // The portrait's simulations take a while: a bad path or grid fails before them.
+    if let Some(path) = &args.portrait {
+        if args.grid < 2 || args.grid > 400 {
+            return Err("--grid: must be 2 to 400".into());
+        }
+        files::check_output_path("--portrait", path)?;
+    }
     let a = analyze(&policy, &env_id)?;
     let portrait = match &args.portrait {
         Some(path) => {
-            if args.grid < 2 || args.grid > 400 {
-                return Err("--grid: must be 2 to 400".into());
-            }
             let p = phase_portrait(&policy, &env_id, args.grid)?;
             let marker = (a.equilibrium[if a.equilibrium.len() == 4 { 2 } else { 0 }], 0.0);
             let png = dsp_train::plot::grid_map(
