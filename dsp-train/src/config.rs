@@ -214,12 +214,13 @@ pub struct ConstantOptimization {
     /// fingerprints.
     #[serde(skip_serializing_if = "ConstantOptimization::is_default_step")]
     pub step: f64,
-    /// In a multi-action search, whether each round but the last fits its expression's
-    /// constants within the round's frame (the dimensions before it as fitted, the anchor
-    /// after) before the next round starts, on these episodes and this budget, kept on the same
-    /// terms as the final fit. The later rounds then search against the fitted dimensions,
-    /// closer to the policy the final fit makes. Off by default; not written when off, so that
-    /// configurations recorded before it existed keep their fingerprints.
+    /// In a multi-action search, whether each round fits its expression's constants within the
+    /// round's frame (the other dimensions as the frame has them) before the next round starts,
+    /// on these episodes and this budget, kept on the same terms as the final fit; the last
+    /// round of a plan that ends fully symbolic is left to the final fit. The later rounds then
+    /// search against the fitted dimensions, closer to the policy the final fit makes. Needs
+    /// `enabled`. Off by default; not written when off, so that configurations recorded before
+    /// it existed keep their fingerprints.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub each_round: bool,
 }
@@ -727,6 +728,12 @@ impl SearchConfig {
         {
             return Err(bad("constant_optimization", "episodes and evaluations must be at least 1"));
         }
+        if self.constant_optimization.each_round && !self.constant_optimization.enabled {
+            return Err(bad(
+                "constant_optimization.each_round",
+                "needs constant optimization, which is off (constant_optimization.enabled)",
+            ));
+        }
         Ok(())
     }
 
@@ -1212,6 +1219,16 @@ mod tests {
         let each = SearchConfig::default().merge_json(r#"{"constant_optimization": {"each_round": true}}"#).unwrap();
         assert!(each.constant_optimization.each_round);
         assert_eq!(serde_json::to_value(&each).unwrap()["constant_optimization"]["each_round"], true);
+        let mut off = each.clone();
+        off.constant_optimization.enabled = false;
+        let e = off.validate().unwrap_err();
+        assert_eq!(
+            (e.path.as_str(), e.message.as_str()),
+            (
+                "constant_optimization.each_round",
+                "needs constant optimization, which is off (constant_optimization.enabled)"
+            )
+        );
         // A stall rule already on, without dimensions, takes them from a file.
         let stalled = SearchConfig::default().merge_json(r#"{"stall": {"window": 100, "min_return": 1}}"#).unwrap();
         let limited = stalled.merge_json(r#"{"stall": {"dims": [1]}}"#).unwrap();

@@ -494,6 +494,11 @@ fn each_round_fits_its_expression_before_the_next_round_searches() {
     // A resumed search's frame, from the records alone, is the same to the bit.
     let resumed = rounds.round(1, &records[..1]).unwrap();
     assert_eq!(resumed.frame.sources[0], Source::Expr(first.expr.clone()));
+    // The fitted dimension uses `add`, which the library lacks: a policy of the round's lists it,
+    // so the file reads back.
+    let policy = resumed.policy(&host.results[1].found.tokens).unwrap();
+    assert!(policy.library.iter().any(|op| op == "add"), "{:?}", policy.library);
+    dsp_codegen::PolicyFile::from_json(&policy.to_json()).unwrap();
     // The last round is fitted with the first in the final steps, not alone.
     assert!(records[1].constant_fit.is_none());
     assert!(finished.optimization.is_some());
@@ -502,4 +507,26 @@ fn each_round_fits_its_expression_before_the_next_round_searches() {
     assert!(json.get("constant_fit").is_none(), "{json}");
     let back: RoundRecord = serde_json::from_value(serde_json::to_value(&records[0]).unwrap()).unwrap();
     assert_eq!(back, records[0]);
+}
+
+/// A plan that leaves a dimension on the anchor has no final fit: its last round fits its own.
+#[test]
+fn each_round_fits_the_last_round_of_a_plan_that_ends_on_the_anchor() {
+    let mut config = config();
+    config.library.ops = vec!["mul".into()];
+    config.library.constants = vec![1.5];
+    config.budget = 1000;
+    config.anchoring.anchor = "file".into();
+    config.anchoring.fixed.insert(2, "anchor".into());
+    config.constant_optimization.each_round = true;
+    config.validation.episodes = 50;
+    let spec = Toy::new().spec.clone();
+    config.validate_for(&spec, true).unwrap();
+    let plan = Plan::new(&spec, &config.anchoring, Some(anchor())).unwrap();
+    assert!(!plan.ends_symbolic());
+    let rounds = Rounds { registration: registration(), spec, config, plan, remote: None };
+    let mut host = Recorder::default();
+    assert!(matches!(rounds.run(Vec::new(), &mut host).unwrap(), Outcome::Hybrid));
+    let fit = host.records[0].constant_fit.as_ref().expect("the only round's fit is recorded");
+    assert!(fit.improved, "{fit:?}");
 }

@@ -37,7 +37,8 @@ pub struct RoundRecord {
     pub expr: String,
     /// The same in prefix tokens: what a resumed search reads back, exactly.
     pub prefix: Vec<String>,
-    /// Its training reward (mean return on the training episodes, within the round's frame).
+    /// Its training reward (mean return on the training episodes, within the round's frame), as
+    /// found: before a round's constant fit (`constant_fit`).
     pub train_reward: f64,
     /// The restart it came from.
     pub restart: usize,

@@ -138,18 +138,24 @@ pub struct Optimized {
 
 /// `policy` with the fitted expressions `exprs` as its actions. The fit's sum form writes `add`,
 /// `sub` and `mul`, which the library the expressions were searched in may lack: those ops are
-/// added to the policy's `library`, or the policy.json would not read back.
+/// added to the policy's `library` ([`list_ops_used`]).
 pub fn with_fitted(policy: &PolicyFile, exprs: &[Expr]) -> PolicyFile {
     let mut fitted = policy.clone();
     fitted.actions = exprs.to_vec();
-    for e in exprs {
-        for op in e.ops() {
-            if !fitted.library.iter().any(|name| name == op.name()) {
-                fitted.library.push(op.name().to_string());
-            }
+    list_ops_used(&mut fitted);
+    fitted
+}
+
+/// Adds to `policy.library` every op its actions use that it lacks, or the policy.json would not
+/// read back: fitted expressions ([`with_fitted`]), a round's fitted or a user's fixed dimension
+/// may use ops the search's library has not.
+pub fn list_ops_used(policy: &mut PolicyFile) {
+    let used: Vec<&'static str> = policy.actions.iter().flat_map(|e| e.ops()).map(|op| op.name()).collect();
+    for name in used {
+        if !policy.library.iter().any(|n| n == name) {
+            policy.library.push(name.to_string());
         }
     }
-    fitted
 }
 
 /// The mean return of `policy` over episodes from `seeds` (f64, with `remote`'s processes
@@ -177,7 +183,7 @@ pub fn hybrid_mean_return_on(
 }
 
 /// Fits the constants of `exprs` together to maximize `score` (the mean return over the fitting
-/// episodes of the policy they are part of, e.g. [`mean_return_on`]): one CMA-ES run over all
+/// episodes of the policy they are part of, [`hybrid_mean_return_on`]): one CMA-ES run over all
 /// their parameters, since in a multi-action policy the dimensions interact, and the ones found
 /// early were fitted against the anchor, not against each other. A generation's candidates are
 /// scored concurrently (the same figures as one at a time: CMA-ES ranks them after all are

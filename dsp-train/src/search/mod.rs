@@ -353,6 +353,7 @@ impl Search {
         )
         .unwrap_or_else(|e| panic!("a sampled expression does not fit its environment: {e}"));
         policy.library = self.library.names();
+        constants::list_ops_used(&mut policy);
         Some(policy)
     }
 
@@ -717,7 +718,7 @@ impl Search {
         observer: &dyn Observer,
     ) -> Result<Option<Fit>, SearchError> {
         // Constants are fitted on the simplified expressions (like terms collected, so each
-        // coefficient is one parameter), all dimensions at once, on more episodes than
+        // coefficient is one parameter), all the given dimensions at once, on more episodes than
         // training used; the result counts only if it does better on those episodes and on
         // the validation episodes (fitted constants can overfit the episodes they were fitted
         // on: MountainCar lost 1.6 held-out points that way before this check).

@@ -142,10 +142,10 @@ impl Rounds {
             if k == records.len() || advanced {
                 records.truncate(k);
                 // The round's hybrid on held-out seeds: expressions so far, the anchor for the rest.
-                // With `each_round`, every round but the last fits its expression's constants;
-                // the last one's are fitted with all the others' in the final steps.
+                // With `each_round`, every round fits its expression's constants, but for the
+                // last of a plan that ends symbolic: the final steps fit it with all the others.
                 let co = &self.config.constant_optimization;
-                let fit = co.enabled && co.each_round && k + 1 < n;
+                let fit = co.enabled && co.each_round && (k + 1 < n || !self.plan.ends_symbolic());
                 let Some(result) = search.round_result(&states, fit, &*host)? else {
                     return Ok(stopped(k, &search, Some(best)));
                 };
