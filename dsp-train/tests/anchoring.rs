@@ -455,12 +455,9 @@ fn a_stall_rule_for_some_dimensions_applies_in_their_rounds_only() {
     );
 }
 
-/// With `constant_optimization.each_round`, a round's expression has its constants fitted
-/// within the round's frame before the next round, which then searches against the fitted one.
-/// The library (`mul` and the constant 1.5) cannot write the optimal gain 2, so the fit has
-/// something to gain in the first round; the last round's constants are left to the final fit.
-#[test]
-fn each_round_fits_its_expression_before_the_next_round_searches() {
+/// Rounds with `each_round` and the anchor, in a library (`mul` and the constant 1.5) that
+/// cannot write the optimal gain 2: a round's fit always has something to gain.
+fn each_round_config() -> SearchConfig {
     let mut config = config();
     config.library.ops = vec!["mul".into()];
     config.library.constants = vec![1.5];
@@ -468,6 +465,15 @@ fn each_round_fits_its_expression_before_the_next_round_searches() {
     config.anchoring.anchor = "file".into();
     config.constant_optimization.each_round = true;
     config.validation.episodes = 50;
+    config
+}
+
+/// With `constant_optimization.each_round`, a round's expression has its constants fitted
+/// within the round's frame before the next round, which then searches against the fitted one;
+/// the last round's constants are left to the final fit.
+#[test]
+fn each_round_fits_its_expression_before_the_next_round_searches() {
+    let config = each_round_config();
     let spec = Toy::new().spec.clone();
     config.validate_for(&spec, true).unwrap();
     let plan = Plan::new(&spec, &config.anchoring, Some(anchor())).unwrap();
@@ -512,14 +518,8 @@ fn each_round_fits_its_expression_before_the_next_round_searches() {
 /// A plan that leaves a dimension on the anchor has no final fit: its last round fits its own.
 #[test]
 fn each_round_fits_the_last_round_of_a_plan_that_ends_on_the_anchor() {
-    let mut config = config();
-    config.library.ops = vec!["mul".into()];
-    config.library.constants = vec![1.5];
-    config.budget = 1000;
-    config.anchoring.anchor = "file".into();
+    let mut config = each_round_config();
     config.anchoring.fixed.insert(2, "anchor".into());
-    config.constant_optimization.each_round = true;
-    config.validation.episodes = 50;
     let spec = Toy::new().spec.clone();
     config.validate_for(&spec, true).unwrap();
     let plan = Plan::new(&spec, &config.anchoring, Some(anchor())).unwrap();
