@@ -203,9 +203,13 @@ impl Search {
 
     /// The mean return of a fully symbolic policy on the validation episodes.
     fn validation_mean(&self, policy: &PolicyFile) -> Result<f64, SearchError> {
+        self.hybrid_validation_mean(&Hybrid::of_policy(policy))
+    }
+
+    /// The mean return of `hybrid` on the validation episodes.
+    fn hybrid_validation_mean(&self, hybrid: &Hybrid) -> Result<f64, SearchError> {
         let v = &self.config.validation;
-        Ok(evaluate_hybrid(&Hybrid::of_policy(policy), &self.registration, v.first_seed, v.episodes, self.remote())?
-            .mean)
+        Ok(evaluate_hybrid(hybrid, &self.registration, v.first_seed, v.episodes, self.remote())?.mean)
     }
 
     /// The reward function candidates are scored by.
@@ -215,8 +219,13 @@ impl Search {
 
     /// The frame with `tokens` as the searched dimension.
     pub fn hybrid(&self, tokens: &[u8]) -> Hybrid {
+        self.hybrid_with(self.library.expr(tokens))
+    }
+
+    /// The frame with `expr` as the searched dimension.
+    fn hybrid_with(&self, expr: dsp_codegen::Expr) -> Hybrid {
         let mut h = self.frame.clone();
-        h.sources[self.dim] = Source::Expr(self.library.expr(tokens));
+        h.sources[self.dim] = Source::Expr(expr);
         h
     }
 
@@ -464,8 +473,7 @@ impl Search {
             }
             constant_fit = Some(record);
         }
-        let mut hybrid = self.frame.clone();
-        hybrid.sources[self.dim] = Source::Expr(expr.clone());
+        let hybrid = self.hybrid_with(expr.clone());
         let c = &self.config;
         let heldout = evaluate_hybrid(
             &hybrid,
@@ -497,11 +505,7 @@ impl Search {
         validation: f64,
         observer: &dyn Observer,
     ) -> Result<Option<(RoundFit, Option<dsp_codegen::Expr>)>, SearchError> {
-        let policy_of = |exprs: &[dsp_codegen::Expr]| {
-            let mut h = self.frame.clone();
-            h.sources[self.dim] = Source::Expr(exprs[0].clone());
-            h
-        };
+        let policy_of = |exprs: &[dsp_codegen::Expr]| self.hybrid_with(exprs[0].clone());
         let Some(fit) = self.fit_within(std::slice::from_ref(found), &policy_of, validation, 0, 1, observer)? else {
             return Ok(None);
         };
@@ -750,11 +754,8 @@ impl Search {
         let (n_inputs, step) = (self.spec.observation_size, c.constant_optimization.step);
         let result = constants::optimize(&start, n_inputs, &score, evaluations, step, c.seed, &progress)?;
         let Some(result) = result else { return Ok(None) };
-        let v = &c.validation;
-        observer.stage(Stage::Validation { episodes: v.episodes });
-        let after =
-            evaluate_hybrid(&policy_of(&result.exprs), &self.registration, v.first_seed, v.episodes, self.remote())?
-                .mean;
+        observer.stage(Stage::Validation { episodes: c.validation.episodes });
+        let after = self.hybrid_validation_mean(&policy_of(&result.exprs))?;
         let improved = result.after > found_score && after > validation;
         Ok(Some(Fit {
             optimized: constants::Optimized { before: found_score, improved, ..result },
